@@ -1,0 +1,3 @@
+"""Tac-Bench: visuotactile robot learning benchmark on MuJoCo."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,26 @@
+"""One helper for optional dependencies: fail with the exact install command."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+# module name -> (pip extra, pip requirement)
+_EXTRAS: dict[str, tuple[str, str]] = {
+    "torch": ("torch", "torch==2.13.0"),
+    "imageio": ("viz", "imageio imageio-ffmpeg"),
+    "imageio_ffmpeg": ("viz", "imageio-ffmpeg"),
+    "tqdm": ("viz", "tqdm"),
+    "taxim": ("taxim", "taxim"),
+}
+
+
+def require(module: str, purpose: str = "") -> ModuleType:
+    """Import ``module`` or raise ImportError naming the pip command that installs it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as err:
+        extra, req = _EXTRAS.get(module, (None, module))
+        hint = f"pip install 'tacbench[{extra}]'  (or: pip install {req})" if extra else f"pip install {req}"
+        what = f" for {purpose}" if purpose else ""
+        raise ImportError(f"'{module}' is needed{what}. Install it with: {hint}") from err
