@@ -1,0 +1,200 @@
+"""The Gymnasium environment: sim + tactile sensors + task."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from tacbench.sim import SimConfig, World, new_scene
+from tacbench.tasks import get_task
+
+ACTION_DIM = 7
+PROPRIO_DIM = 22
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines an environment instance besides the task.
+
+    Attributes:
+        sensor: tactile sensor on both finger pads (``tacbench.list_sensors()``).
+        sim: physics, control rate, camera size, robot and controller settings.
+        observe_rgb: render the workspace camera into ``obs["rgb"]`` each step.
+        max_episode_steps: episode length in control steps (default: the task's).
+        terminate_on_success: end the episode once success has held.
+    """
+
+    sensor: str = "none"
+    sim: SimConfig = field(default_factory=SimConfig)
+    observe_rgb: bool = True
+    max_episode_steps: int | None = None
+    terminate_on_success: bool = False
+
+
+def make_config(sensor: str = "none", **kwargs: Any) -> EnvConfig:
+    """Build an :class:`EnvConfig` from flat keyword arguments.
+
+    Keys may be :class:`EnvConfig` fields or :class:`~tacbench.sim.SimConfig` fields
+    (e.g. ``control_hz=10``, ``camera_size=(128, 128)``); anything else raises ValueError.
+    """
+    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    sim_fields = {f.name for f in dataclasses.fields(SimConfig)}
+    env_kw = {k: v for k, v in kwargs.items() if k in env_fields}
+    sim_kw = {k: v for k, v in kwargs.items() if k in sim_fields}
+    unknown = set(kwargs) - env_fields - sim_fields
+    if unknown:
+        raise ValueError(
+            f"unknown env option(s) {sorted(unknown)}; valid: {sorted((env_fields | sim_fields) - {'sensor'})}"
+        )
+    if sim_kw:
+        env_kw["sim"] = dataclasses.replace(env_kw.get("sim", SimConfig()), **sim_kw)
+    if "camera_size" in sim_kw:
+        env_kw["sim"] = dataclasses.replace(env_kw["sim"], camera_size=tuple(sim_kw["camera_size"]))
+    return EnvConfig(sensor=sensor, **env_kw)
+
+
+class TacBenchEnv(gym.Env):
+    """A Tac-Bench task as a Gymnasium environment.
+
+    Observations (dict): ``rgb`` (H, W, 3) uint8 workspace camera (if ``observe_rgb``);
+    ``proprio`` (22,) float32 = arm joint positions [rad] (7), joint velocities [rad/s] (7),
+    TCP position [m] (3) and quaternion w, x, y, z (4), gripper opening [m] (1);
+    ``tactile_left`` / ``tactile_right`` from the chosen sensor (absent for ``sensor="none"``).
+
+    Actions: (7,) float32 in [-1, 1]: TCP translation delta (scaled to ``pos_limit`` metres),
+    rotation-vector delta in the world frame (scaled to ``rot_limit`` radians), gripper command
+    (> 0 closes with a force limit, <= 0 opens). Out-of-range values are clipped; wrong shapes
+    and non-finite values raise ValueError without stepping.
+
+    ``info``: ``success`` (the predicate has held for the task's hold time), ``success_now``,
+    ``success_ever``, ``sim_unstable``, and the task's metrics.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, task: str, cfg: EnvConfig | None = None, render_mode: str | None = "rgb_array"):
+        self.cfg = cfg or EnvConfig()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.task = get_task(task)()
+        self.sensor = _get_sensor(self.cfg.sensor)
+        sim_cfg = self.cfg.sim
+        spec, names = new_scene(sim_cfg)
+        self.task.build(spec)
+        self.world = World(spec, names, sim_cfg)
+        self.task.bind(self.world)
+        self.metadata = {**self.metadata, "render_fps": sim_cfg.control_hz}
+        self.max_episode_steps = self.cfg.max_episode_steps or self.task.max_episode_steps
+        self._hold_steps = max(1, int(np.ceil(self.task.success_hold_s * sim_cfg.control_hz - 1e-9)))
+
+        spaces: dict[str, gym.Space] = {}
+        if self.cfg.observe_rgb:
+            h, w = sim_cfg.camera_size
+            spaces["rgb"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
+        spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self._elapsed = 0
+        self._held = 0
+        self._success_ever = False
+        self._last_obs: dict[str, np.ndarray] | None = None
+
+    # --- gymnasium API ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.world.reset_robot()
+        self.task.initialize_episode(self.world, self.np_random)
+        self._elapsed = 0
+        self._held = 0
+        self._success_ever = False
+        obs = self._observe()
+        metrics = self.task.evaluate(self.world)
+        return obs, self._info(metrics, success_now=bool(metrics["success"]), unstable=False)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be finite, got {action}")
+        self.world.apply_action(np.clip(action, -1.0, 1.0))
+        stable = self.world.step()
+        self._elapsed += 1
+        if not stable:
+            obs = self._last_obs if self._last_obs is not None else self._observe()
+            return obs, 0.0, False, True, self._info({"success": False}, success_now=False, unstable=True)
+        obs = self._observe()
+        metrics = self.task.evaluate(self.world)
+        success_now = bool(metrics["success"])
+        self._held = self._held + 1 if success_now else 0
+        reward = float(self.task.dense_reward(self.world, metrics))
+        info = self._info(metrics, success_now, unstable=False)
+        terminated = bool(self.cfg.terminate_on_success and info["success"])
+        truncated = self._elapsed >= self.max_episode_steps
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        return self.world.render()
+
+    def close(self):
+        self.world.close()
+
+    # --- extras -----------------------------------------------------------------------------
+    def expert_action(self) -> np.ndarray:
+        """The task's privileged expert action for the current state, (7,) float32."""
+        return np.clip(self.task.expert_action(self.world), -1.0, 1.0).astype(np.float32)
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue this episode exactly: physics, task, episode counters."""
+        return {
+            "physics": self.world.get_state(),
+            "task": copy.deepcopy(self.task.get_state()),
+            "elapsed": self._elapsed,
+            "held": self._held,
+            "success_ever": self._success_ever,
+            "rng": copy.deepcopy(self.np_random.bit_generator.state),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.world.set_state(state["physics"])
+        self.task.set_state(copy.deepcopy(state["task"]))
+        self._elapsed = int(state["elapsed"])
+        self._held = int(state["held"])
+        self._success_ever = bool(state["success_ever"])
+        self.np_random.bit_generator.state = copy.deepcopy(state["rng"])
+        self._last_obs = None
+
+    # --- internals --------------------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {}
+        if self.cfg.observe_rgb:
+            obs["rgb"] = self.world.render()
+        obs["proprio"] = self.world.proprio()
+        self._last_obs = obs
+        return obs
+
+    def _info(self, metrics: dict[str, Any], success_now: bool, unstable: bool) -> dict[str, Any]:
+        success = self._held >= self._hold_steps
+        self._success_ever = self._success_ever or success
+        return {
+            **metrics,
+            "success": bool(success),
+            "success_now": bool(success_now),
+            "success_ever": bool(self._success_ever),
+            "sim_unstable": bool(unstable),
+            "elapsed_steps": self._elapsed,
+        }
+
+
+def _get_sensor(name: str):
+    if name != "none":
+        raise ValueError(f"unknown sensor {name!r}; valid sensors: none")
+    return None

@@ -1,0 +1,206 @@
+"""Operational-space impedance control of the end effector.
+
+The control law, per physics substep, is the Cartesian impedance of the Franka controllers:
+
+    tau = J^T (K e - D J qdot) + g(q) + N^T tau_posture + tau_limits
+
+- ``K e - D J qdot`` is computed natively by MuJoCo: six position actuators with a *site*
+  transmission from the tool-centre site to a mocap reference site (the target pose). Their
+  length is the pose error (translation, and rotation vector) in the target frame, so their
+  force is the spring-damper wrench; the damping is integrated implicitly (``implicitfast``),
+  which keeps stiff gains stable at a 2 ms step. This runs in C at every substep.
+- ``g(q)`` is gravity compensation (MuJoCo ``gravcomp`` on every robot body). Coriolis terms are
+  not compensated (they are small at these speeds; an approximation).
+- ``N^T tau_posture`` (null-space posture control towards the home posture, dynamically
+  consistent projector ``N = I - Jbar J``) and ``tau_limits`` (repulsion from joint limits) are
+  computed in Python once per control step and held over the substeps (zero-order hold). They
+  are slow secondary objectives, so holding them for one control period is harmless.
+
+Actions are deltas applied to the *target* pose, so a zero action holds the pose. The target is
+kept within ``max_error`` of the measured pose, which bounds the contact force a blocked motion
+can build up (``K * max_error``), as Franka's own controllers clip the error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and limits of the impedance controller.
+
+    Attributes:
+        pos_limit: translation per control step [m] that an action of 1 commands.
+        rot_limit: rotation per control step [rad] that an action of 1 commands.
+        kp_pos: translational stiffness [N/m].
+        kd_pos: translational damping [N s/m].
+        kp_rot: rotational stiffness [N m/rad].
+        kd_rot: rotational damping [N m s/rad].
+        max_error: largest distance [m] between target and measured position.
+        max_rot_error: largest angle [rad] between target and measured orientation.
+        kp_null: null-space posture stiffness [N m/rad].
+        limit_margin: joint-limit repulsion starts this far [rad] from a limit.
+        k_limit: joint-limit repulsion stiffness [N m/rad].
+        workspace_low: lower corner [m] of the box the target position is kept in.
+        workspace_high: upper corner [m] of that box.
+    """
+
+    pos_limit: float = 0.01
+    rot_limit: float = 0.05
+    kp_pos: float = 5000.0
+    kd_pos: float = 450.0
+    kp_rot: float = 80.0
+    kd_rot: float = 6.0
+    max_error: float = 0.03
+    max_rot_error: float = 0.3
+    kp_null: float = 5.0
+    limit_margin: float = 0.15
+    k_limit: float = 50.0
+    workspace_low: tuple[float, float, float] = (0.15, -0.5, -0.01)
+    workspace_high: tuple[float, float, float] = (0.85, 0.5, 0.8)
+
+    def __post_init__(self) -> None:
+        for name in ("pos_limit", "rot_limit", "kp_pos", "kd_pos", "kp_rot", "kd_rot", "max_error", "max_rot_error"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ControllerConfig.{name} must be positive, got {getattr(self, name)}")
+        if any(lo >= hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
+            raise ValueError("ControllerConfig.workspace_low must be below workspace_high on every axis")
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure batched functions (N = batch). Quaternions are (w, x, y, z).
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (..., 4) quaternions."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def rotvec_to_quat(v: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vectors [rad] to (..., 4) unit quaternions."""
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(x/2)/x -> 1/2 as x -> 0
+    scale = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
+    return np.concatenate([np.cos(half), v * scale], axis=-1)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions to (..., 3) rotation vectors [rad], angle in [0, pi]."""
+    q = np.where(q[..., :1] < 0, -q, q)
+    vec = q[..., 1:]
+    s = np.linalg.norm(vec, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, q[..., :1])
+    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
+    return vec * scale
+
+
+def scale_action(action: np.ndarray, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split and scale (N, 7) actions in [-1, 1].
+
+    Returns:
+        dpos (N, 3) [m], drot (N, 3) rotation vector [rad] in the world frame, and
+        close (N,) bool (gripper command > 0 closes).
+    """
+    a = np.clip(action, -1.0, 1.0)
+    return a[..., :3] * cfg.pos_limit, a[..., 3:6] * cfg.rot_limit, a[..., 6] > 0.0
+
+
+def update_target(
+    target_pos: np.ndarray,
+    target_quat: np.ndarray,
+    ee_pos: np.ndarray,
+    ee_quat: np.ndarray,
+    dpos: np.ndarray,
+    drot: np.ndarray,
+    cfg: ControllerConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Apply a delta to the target pose, keeping it near the measured pose and in the workspace.
+
+    Shapes: positions (N, 3) [m], quaternions (N, 4), deltas (N, 3). The rotation delta is a world
+    frame rotation vector, applied on the left: q_target <- exp(drot) * q_target.
+    """
+    pos = target_pos + dpos
+    err = pos - ee_pos
+    dist = np.linalg.norm(err, axis=-1, keepdims=True)
+    pos = ee_pos + err * np.minimum(1.0, cfg.max_error / np.maximum(dist, 1e-12))
+    pos = np.clip(pos, cfg.workspace_low, cfg.workspace_high)
+
+    quat = quat_mul(rotvec_to_quat(drot), target_quat)
+    rot_err = quat_to_rotvec(quat_mul(quat, quat_conj(ee_quat)))
+    ang = np.linalg.norm(rot_err, axis=-1, keepdims=True)
+    clipped = rot_err * np.minimum(1.0, cfg.max_rot_error / np.maximum(ang, 1e-12))
+    quat = quat_mul(rotvec_to_quat(clipped), ee_quat)
+    return pos, quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+
+
+def posture_torque(
+    q: np.ndarray,
+    q_home: np.ndarray,
+    jac: np.ndarray,
+    mass: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    cfg: ControllerConfig,
+) -> np.ndarray:
+    """Null-space posture torque plus joint-limit repulsion for one arm, (7,) [N m].
+
+    Args:
+        q: (7,) joint angles [rad]; q_home: (7,) posture target.
+        jac: (6, 7) end-effector Jacobian; mass: (7, 7) joint-space inertia.
+        lower, upper: (7,) joint limits [rad].
+    """
+    tau_posture = cfg.kp_null * (q_home - q)
+    minv = np.linalg.inv(mass)
+    lam = np.linalg.pinv(jac @ minv @ jac.T, rcond=1e-4)
+    jbar = minv @ jac.T @ lam  # dynamically consistent generalised inverse
+    null = np.eye(7) - jac.T @ jbar.T
+    tau = null @ tau_posture
+    low_gap = q - (lower + cfg.limit_margin)
+    high_gap = (upper - cfg.limit_margin) - q
+    tau += cfg.k_limit * (np.maximum(0.0, -low_gap) - np.maximum(0.0, -high_gap))
+    return tau
+
+
+def add_impedance_actuators(
+    spec: mujoco.MjSpec, site: str, target_body_pos, target_body_quat, cfg: ControllerConfig
+) -> tuple[str, str]:
+    """Add the mocap target and six Cartesian spring-damper actuators to ``spec``.
+
+    Returns the names of (mocap body, reference site).
+    """
+    body = spec.worldbody.add_body(name="ee_target", mocap=True, pos=list(target_body_pos), quat=list(target_body_quat))
+    body.add_site(name="ee_target_site", size=[0.005, 0, 0], rgba=[0, 0.6, 1, 0.0])
+    for i, axis in enumerate("xyz"):
+        gear = [0.0] * 6
+        gear[i] = 1.0
+        act = spec.add_actuator(
+            name=f"imp_pos_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=site, refsite="ee_target_site", gear=gear
+        )
+        act.set_to_position(kp=cfg.kp_pos, kv=cfg.kd_pos)
+    for i, axis in enumerate("xyz"):
+        gear = [0.0] * 6
+        gear[3 + i] = 1.0
+        act = spec.add_actuator(
+            name=f"imp_rot_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=site, refsite="ee_target_site", gear=gear
+        )
+        act.set_to_position(kp=cfg.kp_rot, kv=cfg.kd_rot)
+    return body.name, "ee_target_site"

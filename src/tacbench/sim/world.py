@@ -1,0 +1,242 @@
+"""The MuJoCo world: table scene, Panda, impedance controller, cameras, stepping and state.
+
+Knows nothing about tasks or learning: a task adds bodies to the ``mujoco.MjSpec`` returned by
+:func:`new_scene` before the :class:`World` compiles it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from tacbench.sim import controller as ctl
+from tacbench.sim.panda import FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
+
+WORKSPACE_CAMERA = "workspace"
+_UNSTABLE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics, control-rate and camera settings.
+
+    Attributes:
+        timestep: physics step [s].
+        control_hz: policy/control rate [Hz]; one env step runs ``substeps`` physics steps.
+        impratio: ratio of frictional to normal constraint impedance (elliptic cone).
+        noslip_iterations: extra no-slip solver iterations (0 = off).
+        camera_size: (height, width) of the workspace camera image in pixels.
+        robot: arm and gripper parameters.
+        controller: impedance controller gains and limits.
+    """
+
+    timestep: float = 0.002
+    control_hz: float = 20.0
+    impratio: float = 10.0
+    noslip_iterations: int = 0
+    camera_size: tuple[int, int] = (224, 224)
+    robot: PandaConfig = field(default_factory=PandaConfig)
+    controller: ctl.ControllerConfig = field(default_factory=ctl.ControllerConfig)
+
+    def __post_init__(self) -> None:
+        if self.timestep <= 0:
+            raise ValueError(f"SimConfig.timestep must be positive, got {self.timestep}")
+        if self.control_hz <= 0:
+            raise ValueError(f"SimConfig.control_hz must be positive, got {self.control_hz}")
+        ratio = 1.0 / (self.control_hz * self.timestep)
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise ValueError(
+                f"SimConfig: 1/(control_hz*timestep) must be a whole number of substeps, got {ratio:.4f}"
+            )
+        if len(self.camera_size) != 2 or min(self.camera_size) <= 0:
+            raise ValueError(f"SimConfig.camera_size must be (height, width) > 0, got {self.camera_size}")
+
+    @property
+    def substeps(self) -> int:
+        return int(round(1.0 / (self.control_hz * self.timestep)))
+
+
+def _look_at_quat(eye, target, up=(0.0, 0.0, 1.0)) -> list[float]:
+    """Quaternion of a MuJoCo camera at ``eye`` looking at ``target`` (camera looks along -z)."""
+    eye, target, up = (np.asarray(v, dtype=float) for v in (eye, target, up))
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    cam_up = np.cross(back, right)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.stack([right, cam_up, back], axis=1).reshape(-1))
+    return quat.tolist()
+
+
+def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
+    """A spec holding the table, lights, workspace camera, Panda and impedance actuators."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "tacbench"
+    spec.compiler.degree = False
+    opt = spec.option
+    opt.timestep = cfg.timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = cfg.impratio
+    opt.noslip_iterations = cfg.noslip_iterations
+    h, w = cfg.camera_size
+    spec.visual.global_.offwidth = max(640, w)
+    spec.visual.global_.offheight = max(480, h)
+    spec.visual.quality.offsamples = 0
+    spec.visual.quality.shadowsize = 512
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
+
+    wb = spec.worldbody
+    wb.add_light(name="key", pos=[0.6, -0.6, 1.6], dir=[-0.2, 0.4, -1.0], castshadow=True, diffuse=[0.6, 0.6, 0.6])
+    wb.add_light(name="fill", pos=[1.2, 0.8, 1.2], dir=[-0.6, -0.4, -0.6], castshadow=False, diffuse=[0.3, 0.3, 0.3])
+    spec.add_texture(
+        name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.32, 0.34, 0.36], rgb2=[0.28, 0.3, 0.32], width=256, height=256,
+    )
+    spec.add_material(name="floor", textures=["", "grid"], texrepeat=[8, 8])
+    wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75], material="floor")
+    # Table: top surface at z = 0; the robot base stands on it.
+    wb.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.7, 0.375], pos=[0.4, 0, -0.375],
+        rgba=[0.55, 0.45, 0.36, 1], friction=[0.8, 0.005, 0.0001],
+    )
+    eye, target = (1.3, 0.0, 0.8), (0.45, 0.0, 0.12)
+    wb.add_camera(name=WORKSPACE_CAMERA, pos=list(eye), quat=_look_at_quat(eye, target), fovy=50.0)
+
+    names = add_panda(spec, cfg.robot)
+    ctl.add_impedance_actuators(spec, names.tcp_site, (0.4, 0, 0.3), (0, 1, 0, 0), cfg.controller)
+    return spec, names
+
+
+class World:
+    """A compiled scene with the robot, its controller and the workspace camera.
+
+    Physics state (qpos, qvel, controls, mocap target, applied forces, warm start) round-trips
+    exactly through :meth:`get_state` / :meth:`set_state`.
+    """
+
+    def __init__(self, spec: mujoco.MjSpec, names: RobotNames, cfg: SimConfig):
+        self.cfg = cfg
+        self.names = names
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in names.arm_joints])
+        self.arm_dof = np.array([m.joint(j).dofadr[0] for j in names.arm_joints])
+        self.finger_qpos = np.array([m.joint(j).qposadr[0] for j in names.finger_joints])
+        self.finger_dof = np.array([m.joint(j).dofadr[0] for j in names.finger_joints])
+        self.arm_lower = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 0].copy()
+        self.arm_upper = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 1].copy()
+        self.tcp_id = m.site(names.tcp_site).id
+        self.mocap_id = m.body("ee_target").mocapid[0]
+        self.gripper_ids = np.array([m.actuator(a).id for a in names.gripper_actuators])
+        self.camera_id = m.camera(WORKSPACE_CAMERA).id
+        self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._state_size = mujoco.mj_stateSize(m, self._state_spec)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+        self._mass = np.zeros((m.nv, m.nv))
+        self._renderer = None
+
+    # --- robot state ------------------------------------------------------------------------
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tool-centre position [m] and orientation quaternion (w, x, y, z), world frame."""
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self.tcp_id])
+        return self.data.site_xpos[self.tcp_id].copy(), quat
+
+    def gripper_width(self) -> float:
+        """Distance between the two pad surfaces [m]."""
+        return float(self.data.qpos[self.finger_qpos].sum())
+
+    def proprio(self) -> np.ndarray:
+        """(22,) float32: arm joint pos (7), arm joint vel (7), TCP pos (3), TCP quat (4), width (1)."""
+        pos, quat = self.ee_pose()
+        d = self.data
+        return np.concatenate(
+            [d.qpos[self.arm_qpos], d.qvel[self.arm_dof], pos, quat, [self.gripper_width()]]
+        ).astype(np.float32)
+
+    def reset_robot(self, arm_qpos=None, gripper_open: bool = True) -> None:
+        """Place the arm (default: home posture), zero velocities, target the current pose."""
+        d = self.data
+        d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
+        d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0
+        d.qvel[:] = 0.0
+        d.ctrl[self.gripper_ids] = FINGER_TRAVEL if gripper_open else 0.0
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        pos, quat = self.ee_pose()
+        d.mocap_pos[self.mocap_id] = pos
+        d.mocap_quat[self.mocap_id] = quat
+
+    # --- control ----------------------------------------------------------------------------
+    def apply_action(self, action: np.ndarray) -> None:
+        """Set controller targets from one (7,) action in [-1, 1] (no stepping)."""
+        c = self.cfg.controller
+        d = self.data
+        dpos, drot, close = ctl.scale_action(action[None], c)
+        pos, quat = self.ee_pose()
+        tpos, tquat = ctl.update_target(
+            d.mocap_pos[self.mocap_id][None], d.mocap_quat[self.mocap_id][None], pos[None], quat[None], dpos, drot, c
+        )
+        d.mocap_pos[self.mocap_id] = tpos[0]
+        d.mocap_quat[self.mocap_id] = tquat[0]
+        d.ctrl[self.gripper_ids] = 0.0 if close[0] else FINGER_TRAVEL
+
+        m = self.model
+        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.tcp_id)
+        mujoco.mj_fullM(m, d, self._mass)
+        jac = np.vstack([self._jacp[:, self.arm_dof], self._jacr[:, self.arm_dof]])
+        mass = self._mass[np.ix_(self.arm_dof, self.arm_dof)]
+        d.qfrc_applied[self.arm_dof] = ctl.posture_torque(
+            d.qpos[self.arm_qpos], self.q_home, jac, mass, self.arm_lower, self.arm_upper, c
+        )
+
+    def step(self, nstep: int | None = None) -> bool:
+        """Advance ``nstep`` physics steps (default: one control period). Returns False if the
+        simulation became unstable (MuJoCo bad-state warnings or non-finite state)."""
+        d = self.data
+        before = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
+        t0 = d.time
+        mujoco.mj_step(self.model, d, nstep=self.cfg.substeps if nstep is None else nstep)
+        after = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
+        return after == before and d.time > t0 and bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+
+    # --- state ------------------------------------------------------------------------------
+    def get_state(self) -> np.ndarray:
+        """Full integration state (time, qpos, qvel, act, warm start, ctrl, applied forces, mocap)."""
+        state = np.empty(self._state_size)
+        mujoco.mj_getState(self.model, self.data, state, self._state_spec)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        state = np.asarray(state, dtype=float)
+        if state.shape != (self._state_size,):
+            raise ValueError(f"physics state must have shape ({self._state_size},), got {state.shape}")
+        mujoco.mj_setState(self.model, self.data, state, self._state_spec)
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- rendering --------------------------------------------------------------------------
+    def render(self, camera: int | None = None) -> np.ndarray:
+        """(H, W, 3) uint8 image from the workspace camera (or camera id ``camera``)."""
+        if self._renderer is None:
+            from tacbench.sim.render import CameraRenderer
+
+            h, w = self.cfg.camera_size
+            self._renderer = CameraRenderer(self.model, h, w)
+        return self._renderer.render(self.data, self.camera_id if camera is None else camera)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,133 @@
+"""The task contract and the helpers that tasks and their experts share.
+
+A task adds its objects to the scene spec, samples its reset distribution from the episode's
+random generator, evaluates its success predicate and dense reward from the true state, and
+provides a privileged expert that acts through the normal action space.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from tacbench.sim import World
+from tacbench.sim.controller import quat_conj, quat_mul, quat_to_rotvec
+
+# The gripper pointing straight down with zero yaw (hand frame = Rx(pi) in the world).
+DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
+
+
+class Task:
+    """Base class of all tasks. Subclasses document, in their class docstring: the task, the
+    reset distribution, the success condition, the expert, and the touch phase.
+
+    Class attributes:
+        name: registry name (snake_case); the Gymnasium id is ``TacBench/<CamelName>-v0``.
+        max_episode_steps: episode length in control steps.
+        success_hold_s: how long [s] the success predicate must hold to count as success.
+    """
+
+    name: ClassVar[str] = ""
+    max_episode_steps: ClassVar[int] = 200
+    success_hold_s: ClassVar[float] = 0.5
+
+    # --- scene ------------------------------------------------------------------------------
+    def build(self, spec: mujoco.MjSpec) -> None:
+        """Add the task's bodies, geoms and joints to ``spec`` (before compilation)."""
+        raise NotImplementedError
+
+    def bind(self, world: World) -> None:
+        """Resolve ids of the task's elements in the compiled ``world.model``."""
+        raise NotImplementedError
+
+    # --- episode ----------------------------------------------------------------------------
+    def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
+        """Sample the reset distribution (the robot has just been placed at home)."""
+        raise NotImplementedError
+
+    def evaluate(self, world: World) -> dict[str, Any]:
+        """Metrics of the current state; must contain ``success`` (bool, this instant)."""
+        raise NotImplementedError
+
+    def dense_reward(self, world: World, metrics: dict[str, Any]) -> float:
+        raise NotImplementedError
+
+    def expert_action(self, world: World) -> np.ndarray:
+        """The privileged expert's (7,) action for the current state."""
+        raise NotImplementedError
+
+    # --- internal state (expert phase and the like); must round-trip exactly ----------------
+    def get_state(self) -> dict[str, Any]:
+        return {}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        if state:
+            raise ValueError(f"task {self.name!r} has no internal state, got keys {sorted(state)}")
+
+
+# -------------------------------------------------------------------------------------------
+# Shared helpers
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` [rad] about world z."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def quat_yaw(quat: np.ndarray) -> float:
+    """Yaw [rad] of the body x axis of ``quat`` projected on the world x-y plane."""
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def wrap_quarter_turn(angle: float) -> float:
+    """Map an angle to [-pi/4, pi/4) modulo pi/2 (square symmetry)."""
+    return float((angle + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+def gripper_down_quat(yaw: float) -> np.ndarray:
+    """Gripper pointing down, rotated by ``yaw`` about world z."""
+    return quat_mul(yaw_quat(yaw), DOWN_QUAT)
+
+
+def set_free_body(world: World, joint_id: int, pos, quat) -> None:
+    """Place a free-jointed body and zero its velocity."""
+    m, d = world.model, world.data
+    adr = m.jnt_qposadr[joint_id]
+    d.qpos[adr : adr + 3] = pos
+    d.qpos[adr + 3 : adr + 7] = quat
+    dof = m.jnt_dofadr[joint_id]
+    d.qvel[dof : dof + 6] = 0.0
+
+
+def geoms_touching(world: World, geom_a: int, geom_b: int) -> bool:
+    """Whether the two geoms have an active contact."""
+    c = world.data.contact
+    g1, g2 = c.geom1, c.geom2
+    return bool(np.any(((g1 == geom_a) & (g2 == geom_b)) | ((g1 == geom_b) & (g2 == geom_a))))
+
+
+def is_grasped(world: World, geom: int) -> bool:
+    """Both finger pads touch ``geom``."""
+    left, right = (world.model.geom(g).id for g in world.names.pad_geoms)
+    return geoms_touching(world, left, geom) and geoms_touching(world, right, geom)
+
+
+def pose_action(
+    world: World, pos: np.ndarray, quat: np.ndarray, close: bool, speed: float = 1.0
+) -> np.ndarray:
+    """Action that moves the controller target towards (pos, quat) at most ``speed`` of the
+    per-step limits, with the gripper command ``close``. Shape (7,), in [-1, 1]."""
+    c = world.cfg.controller
+    d = world.data
+    dpos = (np.asarray(pos) - d.mocap_pos[world.mocap_id]) / c.pos_limit
+    n = np.linalg.norm(dpos)
+    if n > speed:
+        dpos *= speed / n
+    drot = quat_to_rotvec(quat_mul(np.asarray(quat), quat_conj(d.mocap_quat[world.mocap_id]))) / c.rot_limit
+    n = np.linalg.norm(drot)
+    if n > speed:
+        drot *= speed / n
+    return np.concatenate([dpos, drot, [1.0 if close else -1.0]])

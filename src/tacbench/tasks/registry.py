@@ -1,0 +1,54 @@
+"""Task registry: a decorator registers a task class under its ``name``."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+
+from tacbench.tasks.base import Task
+
+_TASKS: dict[str, type[Task]] = {}
+_discovered = False
+
+
+def register_task(cls: type[Task]) -> type[Task]:
+    """Class decorator: add ``cls`` to the registry under ``cls.name``."""
+    if not cls.name or cls.name != cls.name.lower() or " " in cls.name:
+        raise ValueError(f"task class {cls.__name__} needs a snake_case `name`, got {cls.name!r}")
+    if cls.name in _TASKS and _TASKS[cls.name] is not cls:
+        raise ValueError(f"task name {cls.name!r} is registered twice ({_TASKS[cls.name].__name__}, {cls.__name__})")
+    _TASKS[cls.name] = cls
+    return cls
+
+
+def _discover() -> None:
+    """Import every module of this package once, so that adding a task file is enough."""
+    global _discovered
+    if _discovered:
+        return
+    import tacbench.tasks as pkg
+
+    for info in pkgutil.iter_modules(pkg.__path__):
+        if info.name not in ("base", "registry"):
+            importlib.import_module(f"tacbench.tasks.{info.name}")
+    _discovered = True
+
+
+def list_tasks() -> list[str]:
+    """Names of all registered tasks, sorted."""
+    _discover()
+    return sorted(_TASKS)
+
+
+def get_task(name: str) -> type[Task]:
+    """The task class registered as ``name``; unknown names raise ValueError listing the valid ones."""
+    _discover()
+    try:
+        return _TASKS[name]
+    except KeyError:
+        raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(_TASKS))}") from None
+
+
+def camel_name(name: str) -> str:
+    """``stack_cube`` -> ``StackCube``."""
+    return "".join(part.capitalize() for part in name.split("_"))
