@@ -108,8 +108,8 @@ def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
         name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.7, 0.375], pos=[0.4, 0, -0.375],
         rgba=[0.55, 0.45, 0.36, 1], friction=[0.8, 0.005, 0.0001],
     )
-    eye, target = (1.3, 0.0, 0.8), (0.45, 0.0, 0.12)
-    wb.add_camera(name=WORKSPACE_CAMERA, pos=list(eye), quat=_look_at_quat(eye, target), fovy=50.0)
+    eye, target = (1.1, 0.0, 0.6), (0.5, 0.0, 0.1)
+    wb.add_camera(name=WORKSPACE_CAMERA, pos=list(eye), quat=_look_at_quat(eye, target), fovy=45.0)
 
     names = add_panda(spec, cfg.robot)
     ctl.add_impedance_actuators(spec, names.tcp_site, (0.4, 0, 0.3), (0, 1, 0, 0), cfg.controller)
@@ -209,6 +209,9 @@ class World:
         before = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
         t0 = d.time
         mujoco.mj_step(self.model, d, nstep=self.cfg.substeps if nstep is None else nstep)
+        # mj_step leaves derived quantities (poses, contacts) at the start of the last substep;
+        # recompute them so observations match the state and a restored state behaves the same.
+        mujoco.mj_forward(self.model, d)
         after = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
         return after == before and d.time > t0 and bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
 

@@ -1,0 +1,1 @@
+"""The `tacbench` command: thin wrappers over importable `run(cfg)` functions."""

@@ -1,0 +1,63 @@
+"""`tacbench` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    import tacbench
+    from tacbench.envs import gym_id
+
+    print("tasks:")
+    for name in tacbench.list_tasks():
+        print(f"  {name:24s} {gym_id(name)}")
+    print("sensors:")
+    for name in tacbench.list_sensors():
+        print(f"  {name}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from tacbench.evaluation.demo import DemoConfig, run
+
+    out = args.out or f"demo_{args.task}_{args.sensor}.mp4"
+    result = run(
+        DemoConfig(task=args.task, sensor=args.sensor, seed=args.seed, out=out, max_steps=args.steps,
+                   progress=not args.no_progress)
+    )
+    print(json.dumps(result, indent=2))
+    return 0 if result["success"] else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tacbench", description="Tac-Bench: visuotactile robot learning on MuJoCo.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("list", help="list registered tasks and sensors")
+    p.set_defaults(func=_cmd_list)
+
+    p = sub.add_parser("demo", help="run the expert for one episode and write a video")
+    p.add_argument("--task", default="stack_cube", help="task name (see `tacbench list`)")
+    p.add_argument("--sensor", default="none", help="tactile sensor (see `tacbench list`)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--out", default=None, help="video file, .mp4 or .gif (default: demo_<task>_<sensor>.mp4)")
+    p.add_argument("--steps", type=int, default=None, help="maximum control steps")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, ImportError, RuntimeError) as err:
+        print(f"tacbench {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

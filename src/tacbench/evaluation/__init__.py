@@ -1,0 +1,1 @@
+"""Rollouts of experts and policies, videos, results files."""

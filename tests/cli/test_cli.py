@@ -1,0 +1,26 @@
+import json
+
+from tacbench.cli.main import main
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "stack_cube" in out and "TacBench/StackCube-v0" in out
+
+
+def test_demo_writes_video(tmp_path, capsys):
+    out = tmp_path / "demo.mp4"
+    assert main(["demo", "--task", "stack_cube", "--out", str(out), "--no-progress"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["success"] is True
+    assert out.stat().st_size > 10_000
+    import imageio
+
+    frames = imageio.mimread(out, memtest=False)
+    assert len(frames) == result["steps"] + 1
+
+
+def test_demo_unknown_task(capsys):
+    assert main(["demo", "--task", "nope"]) == 2
+    assert "valid tasks" in capsys.readouterr().err

@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+
+import tacbench
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = tacbench.make("stack_cube", observe_rgb=False)
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+def test_unknown_task_lists_valid_names():
+    with pytest.raises(ValueError, match="stack_cube"):
+        tacbench.make("no_such_task")
+
+
+def test_unknown_sensor_lists_valid_names():
+    with pytest.raises(ValueError, match="valid sensors"):
+        tacbench.make("stack_cube", sensor="no_such_sensor")
+
+
+def test_unknown_option_lists_valid_options():
+    with pytest.raises(ValueError, match="control_hz"):
+        tacbench.make("stack_cube", not_an_option=1)
+
+
+def test_bad_config_values():
+    with pytest.raises(ValueError, match="substeps"):
+        tacbench.make("stack_cube", control_hz=33.0)
+    with pytest.raises(ValueError, match="camera_size"):
+        tacbench.make("stack_cube", camera_size=(0, 10))
+
+
+@pytest.mark.parametrize("action", [np.zeros(6), np.zeros((1, 7)), np.array([np.nan, 0, 0, 0, 0, 0, 0]),
+                                    np.array([0, 0, np.inf, 0, 0, 0, 0])])
+def test_bad_actions_raise_without_stepping(env, action):
+    before = env.get_state()
+    with pytest.raises(ValueError):
+        env.step(action)
+    np.testing.assert_array_equal(env.get_state()["physics"], before["physics"])
+    assert env.get_state()["elapsed"] == before["elapsed"]
+
+
+def test_out_of_range_actions_are_clipped():
+    a, b = (tacbench.make("stack_cube", observe_rgb=False) for _ in range(2))
+    a.reset(seed=1)
+    b.reset(seed=1)
+    big = np.array([5.0, -7.0, 3.0, 2.0, -9.0, 4.0, 10.0])
+    oa = a.step(big)[0]
+    ob = b.step(np.clip(big, -1, 1))[0]
+    np.testing.assert_array_equal(oa["proprio"], ob["proprio"])
+
+
+def test_unstable_simulation_is_reported_not_crashed():
+    env = tacbench.make("stack_cube", observe_rgb=False)
+    env.reset(seed=0)
+    # Corrupt the state: a huge velocity makes MuJoCo's integrator diverge.
+    env.world.data.qvel[:] = 1e12
+    obs, reward, terminated, truncated, info = env.step(np.zeros(7))
+    assert info["sim_unstable"] is True
+    assert truncated is True
+    assert all(np.all(np.isfinite(v)) for v in obs.values())
