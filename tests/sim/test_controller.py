@@ -64,17 +64,19 @@ def test_target_error_is_bounded(world):
     """A blocked motion cannot wind the target up beyond max_error."""
     c = world.cfg.controller
     pos, quat = world.ee_pose()
-    tpos, _ = ctl.update_target(pos[None] + 0.5, quat[None], pos[None], quat[None], np.zeros((1, 3)),
-                                np.zeros((1, 3)), c)
-    assert np.linalg.norm(tpos[0] - pos) <= c.max_error + 1e-9
+    tpos, tquat = ctl.update_target(pos + 0.5, quat, pos, quat, np.zeros(3), np.array([0.0, 0.0, 2.0]), c)
+    assert np.linalg.norm(tpos - pos) <= c.max_error + 1e-9
+    rot = ctl.quat_to_rotvec(ctl.quat_mul(tquat, ctl.quat_conj(quat)))
+    assert np.linalg.norm(rot) == pytest.approx(c.max_rot_error)
 
 
 def test_workspace_clip():
     c = ctl.ControllerConfig()
-    q = np.array([[0.0, 1.0, 0.0, 0.0]])
-    pos = np.array([[0.84, 0.0, 0.3]])
-    tpos, _ = ctl.update_target(pos, q, pos, q, np.array([[0.01, 0, 0]]), np.zeros((1, 3)), c)
-    assert tpos[0, 0] == pytest.approx(c.workspace_high[0])
+    q = np.array([0.0, 1.0, 0.0, 0.0])
+    pos = np.array([0.84, 0.0, 0.3])
+    tpos, tquat = ctl.update_target(pos, q, pos, q, np.array([0.01, 0, 0]), np.zeros(3), c)
+    assert tpos[0] == pytest.approx(c.workspace_high[0])
+    np.testing.assert_allclose(tquat, q)
 
 
 def test_rotvec_quat_round_trip():
@@ -92,15 +94,22 @@ def test_posture_torque_is_in_null_space(world):
     mujoco.mj_forward(m, d)
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     mujoco.mj_jacSite(m, d, jacp, jacr, world.tcp_id)
-    jac = np.vstack([jacp, jacr])[:, world.arm_dof]
+    jac_full = np.vstack([jacp, jacr])
     mass = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, mass)
-    mass = mass[np.ix_(world.arm_dof, world.arm_dof)]
+    minv_jt = np.linalg.solve(mass, jac_full.T)
     c = ctl.ControllerConfig(k_limit=0.0)
-    tau = ctl.posture_torque(d.qpos[world.arm_qpos], world.q_home, jac, mass, world.arm_lower, world.arm_upper, c)
+    arm = world.arm_dof
+    tau = ctl.posture_torque(d.qpos[world.arm_qpos], world.q_home, jac_full[:, arm], minv_jt[arm],
+                             world.arm_lower, world.arm_upper, c)
     assert np.linalg.norm(tau) > 1e-3
-    # A null-space torque causes no end-effector acceleration: J M^-1 tau = 0.
-    np.testing.assert_allclose(jac @ np.linalg.solve(mass, tau), 0.0, atol=1e-8)
+    # A null-space torque causes no end-effector acceleration: J M^-1 tau = 0 (whole system).
+    tau_full = np.zeros(m.nv)
+    tau_full[arm] = tau
+    raw = np.zeros(m.nv)
+    raw[arm] = c.kp_null * (world.q_home - d.qpos[world.arm_qpos])
+    leak = np.linalg.norm(jac_full @ np.linalg.solve(mass, tau_full))
+    assert leak < 1e-3 * np.linalg.norm(jac_full @ np.linalg.solve(mass, raw))
 
 
 def test_joint_limit_repulsion_pushes_away():
@@ -108,7 +117,7 @@ def test_joint_limit_repulsion_pushes_away():
     lower, upper = -np.ones(7), np.ones(7)
     q = np.zeros(7)
     q[0] = 0.99  # inside the margin near the upper limit
-    tau = ctl.posture_torque(q, np.zeros(7), np.zeros((6, 7)), np.eye(7), lower, upper, c)
+    tau = ctl.posture_torque(q, np.zeros(7), np.zeros((6, 7)), np.zeros((7, 6)), lower, upper, c)
     assert tau[0] < 0 and np.all(tau[1:] == 0)
 
 

@@ -77,8 +77,8 @@ class ControllerConfig:
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of (..., 4) quaternions."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -113,17 +113,6 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     return vec * scale
 
 
-def scale_action(action: np.ndarray, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split and scale (N, 7) actions in [-1, 1].
-
-    Returns:
-        dpos (N, 3) [m], drot (N, 3) rotation vector [rad] in the world frame, and
-        close (N,) bool (gripper command > 0 closes).
-    """
-    a = np.clip(action, -1.0, 1.0)
-    return a[..., :3] * cfg.pos_limit, a[..., 3:6] * cfg.rot_limit, a[..., 6] > 0.0
-
-
 def update_target(
     target_pos: np.ndarray,
     target_quat: np.ndarray,
@@ -133,47 +122,60 @@ def update_target(
     drot: np.ndarray,
     cfg: ControllerConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Apply a delta to the target pose, keeping it near the measured pose and in the workspace.
+    """Apply a delta to one target pose, keeping it near the measured pose and in the workspace.
 
-    Shapes: positions (N, 3) [m], quaternions (N, 4), deltas (N, 3). The rotation delta is a world
-    frame rotation vector, applied on the left: q_target <- exp(drot) * q_target.
+    Shapes: positions (3,) [m], quaternions (4,), deltas (3,). The rotation delta is a world
+    frame rotation vector, applied on the left: q_target <- exp(drot) * q_target. Runs once per
+    control step, so it uses MuJoCo's C quaternion routines rather than numpy broadcasting.
     """
-    pos = target_pos + dpos
-    err = pos - ee_pos
-    dist = np.linalg.norm(err, axis=-1, keepdims=True)
-    pos = ee_pos + err * np.minimum(1.0, cfg.max_error / np.maximum(dist, 1e-12))
-    pos = np.clip(pos, cfg.workspace_low, cfg.workspace_high)
+    err = target_pos + dpos - ee_pos
+    dist = float(np.sqrt(err @ err))
+    if dist > cfg.max_error:
+        err *= cfg.max_error / dist
+    pos = np.minimum(np.maximum(ee_pos + err, cfg.workspace_low), cfg.workspace_high)
 
-    quat = quat_mul(rotvec_to_quat(drot), target_quat)
-    rot_err = quat_to_rotvec(quat_mul(quat, quat_conj(ee_quat)))
-    ang = np.linalg.norm(rot_err, axis=-1, keepdims=True)
-    clipped = rot_err * np.minimum(1.0, cfg.max_rot_error / np.maximum(ang, 1e-12))
-    quat = quat_mul(rotvec_to_quat(clipped), ee_quat)
-    return pos, quat / np.linalg.norm(quat, axis=-1, keepdims=True)
+    dq = np.empty(4)
+    quat = np.empty(4)
+    angle = float(np.sqrt(drot @ drot))
+    if angle > 0.0:
+        mujoco.mju_axisAngle2Quat(dq, drot / angle, angle)
+        mujoco.mju_mulQuat(quat, dq, target_quat)
+    else:
+        quat[:] = target_quat
+    rot_err = np.empty(3)
+    mujoco.mju_subQuat(rot_err, quat, ee_quat)  # quat = ee_quat * exp(rot_err), body frame
+    ang = float(np.sqrt(rot_err @ rot_err))
+    if ang > cfg.max_rot_error:
+        mujoco.mju_axisAngle2Quat(dq, rot_err / ang, cfg.max_rot_error)
+        mujoco.mju_mulQuat(quat, ee_quat, dq)
+    mujoco.mju_normalize4(quat)
+    return pos, quat
 
 
 def posture_torque(
     q: np.ndarray,
     q_home: np.ndarray,
     jac: np.ndarray,
-    mass: np.ndarray,
+    minv_jt: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
     cfg: ControllerConfig,
 ) -> np.ndarray:
-    """Null-space posture torque plus joint-limit repulsion for one arm, (7,) [N m].
+    """Null-space posture torque plus joint-limit repulsion for one arm, (n,) [N m].
+
+    The posture torque is projected with the dynamically consistent null-space projector,
+    N^T = I - J^T Lambda J M^-1 with Lambda = (J M^-1 J^T)^-1, so it causes no end-effector
+    acceleration.
 
     Args:
-        q: (7,) joint angles [rad]; q_home: (7,) posture target.
-        jac: (6, 7) end-effector Jacobian; mass: (7, 7) joint-space inertia.
-        lower, upper: (7,) joint limits [rad].
+        q: (n,) joint angles [rad]; q_home: (n,) posture target.
+        jac: (6, n) end-effector Jacobian; minv_jt: (n, 6) = M^-1 J^T.
+        lower, upper: (n,) joint limits [rad].
     """
-    tau_posture = cfg.kp_null * (q_home - q)
-    minv = np.linalg.inv(mass)
-    lam = np.linalg.pinv(jac @ minv @ jac.T, rcond=1e-4)
-    jbar = minv @ jac.T @ lam  # dynamically consistent generalised inverse
-    null = np.eye(7) - jac.T @ jbar.T
-    tau = null @ tau_posture
+    tau = cfg.kp_null * (q_home - q)
+    op_inv = jac @ minv_jt  # J M^-1 J^T, (6, 6)
+    op_inv[np.diag_indices(6)] += 1e-6  # regularise near singularities
+    tau = tau - jac.T @ np.linalg.solve(op_inv, minv_jt.T @ tau)
     low_gap = q - (lower + cfg.limit_margin)
     high_gap = (upper - cfg.limit_margin) - q
     tau += cfg.k_limit * (np.maximum(0.0, -low_gap) - np.maximum(0.0, -high_gap))

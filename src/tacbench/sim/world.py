@@ -142,9 +142,9 @@ class World:
         self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._state_size = mujoco.mj_stateSize(m, self._state_spec)
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
-        self._mass = np.zeros((m.nv, m.nv))
+        self._jac = np.zeros((6, m.nv))
+        self._minv_jt = np.zeros((6, m.nv))
+        self._contacts: frozenset | None = None
         self._renderer = None
 
     # --- robot state ------------------------------------------------------------------------
@@ -175,6 +175,7 @@ class World:
         d.ctrl[self.gripper_ids] = FINGER_TRAVEL if gripper_open else 0.0
         d.qfrc_applied[:] = 0.0
         mujoco.mj_forward(self.model, d)
+        self._contacts = None
         pos, quat = self.ee_pose()
         d.mocap_pos[self.mocap_id] = pos
         d.mocap_quat[self.mocap_id] = quat
@@ -183,23 +184,24 @@ class World:
     def apply_action(self, action: np.ndarray) -> None:
         """Set controller targets from one (7,) action in [-1, 1] (no stepping)."""
         c = self.cfg.controller
-        d = self.data
-        dpos, drot, close = ctl.scale_action(action[None], c)
+        m, d = self.model, self.data
+        a = np.clip(action, -1.0, 1.0)
         pos, quat = self.ee_pose()
         tpos, tquat = ctl.update_target(
-            d.mocap_pos[self.mocap_id][None], d.mocap_quat[self.mocap_id][None], pos[None], quat[None], dpos, drot, c
+            d.mocap_pos[self.mocap_id], d.mocap_quat[self.mocap_id], pos, quat,
+            a[:3] * c.pos_limit, a[3:6] * c.rot_limit, c,
         )
-        d.mocap_pos[self.mocap_id] = tpos[0]
-        d.mocap_quat[self.mocap_id] = tquat[0]
-        d.ctrl[self.gripper_ids] = 0.0 if close[0] else FINGER_TRAVEL
+        d.mocap_pos[self.mocap_id] = tpos
+        d.mocap_quat[self.mocap_id] = tquat
+        d.ctrl[self.gripper_ids] = 0.0 if a[6] > 0.0 else FINGER_TRAVEL
 
-        m = self.model
-        mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.tcp_id)
-        mujoco.mj_fullM(m, d, self._mass)
-        jac = np.vstack([self._jacp[:, self.arm_dof], self._jacr[:, self.arm_dof]])
-        mass = self._mass[np.ix_(self.arm_dof, self.arm_dof)]
+        # Null-space posture torque, held over the substeps. M^-1 J^T from MuJoCo's factorised
+        # inertia of the whole system (so the fingers' inertia is included).
+        mujoco.mj_jacSite(m, d, self._jac[:3], self._jac[3:], self.tcp_id)
+        mujoco.mj_solveM(m, d, self._minv_jt, self._jac)
         d.qfrc_applied[self.arm_dof] = ctl.posture_torque(
-            d.qpos[self.arm_qpos], self.q_home, jac, mass, self.arm_lower, self.arm_upper, c
+            d.qpos[self.arm_qpos], self.q_home, self._jac[:, self.arm_dof], self._minv_jt[:, self.arm_dof].T,
+            self.arm_lower, self.arm_upper, c,
         )
 
     def step(self, nstep: int | None = None) -> bool:
@@ -212,8 +214,22 @@ class World:
         # mj_step leaves derived quantities (poses, contacts) at the start of the last substep;
         # recompute them so observations match the state and a restored state behaves the same.
         mujoco.mj_forward(self.model, d)
+        self._contacts = None
         after = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
         return after == before and d.time > t0 and bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
+
+    def forward(self) -> None:
+        """Recompute derived quantities after editing the state (e.g. placing objects)."""
+        mujoco.mj_forward(self.model, self.data)
+        self._contacts = None
+
+    def contact_pairs(self) -> frozenset[tuple[int, int]]:
+        """Geom id pairs (low, high) in contact now; computed once per step."""
+        if self._contacts is None:
+            c = self.data.contact
+            g1, g2 = c.geom1, c.geom2
+            self._contacts = frozenset(zip(np.minimum(g1, g2).tolist(), np.maximum(g1, g2).tolist()))
+        return self._contacts
 
     # --- state ------------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -228,6 +244,7 @@ class World:
             raise ValueError(f"physics state must have shape ({self._state_size},), got {state.shape}")
         mujoco.mj_setState(self.model, self.data, state, self._state_spec)
         mujoco.mj_forward(self.model, self.data)
+        self._contacts = None
 
     # --- rendering --------------------------------------------------------------------------
     def render(self, camera: int | None = None) -> np.ndarray:

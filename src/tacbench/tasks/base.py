@@ -104,9 +104,7 @@ def set_free_body(world: World, joint_id: int, pos, quat) -> None:
 
 def geoms_touching(world: World, geom_a: int, geom_b: int) -> bool:
     """Whether the two geoms have an active contact."""
-    c = world.data.contact
-    g1, g2 = c.geom1, c.geom2
-    return bool(np.any(((g1 == geom_a) & (g2 == geom_b)) | ((g1 == geom_b) & (g2 == geom_a))))
+    return (min(geom_a, geom_b), max(geom_a, geom_b)) in world.contact_pairs()
 
 
 def is_grasped(world: World, geom: int) -> bool:

@@ -93,7 +93,7 @@ class StackCube(Task):
         yaws = rng.uniform(-np.pi / 4, np.pi / 4, size=2)
         for joint, p, yaw in ((self._pick_joint, xy[0], yaws[0]), (self._base_joint, xy[1], yaws[1])):
             set_free_body(world, joint, [p[0], p[1], self.HALF], yaw_quat(yaw))
-        mujoco.mj_forward(world.model, world.data)
+        world.forward()
         self._phase = 0
         self._counter = 0
 
