@@ -64,3 +64,19 @@ def test_bad_panda_config():
         PandaConfig(pad_size=(-0.01, 0.02))
     with pytest.raises(ValueError, match="home_qpos"):
         PandaConfig(home_qpos=(0.0, 0, 0, 0.5, 0, 0, 0))
+
+
+def test_no_gl_backend_names_packages(monkeypatch):
+    import subprocess
+
+    from tacbench.sim import render
+
+    class Failed:
+        returncode = 1
+        stderr = "ImportError: no display"
+
+    monkeypatch.setattr(render, "_backend", None)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: Failed())
+    with pytest.raises(RuntimeError, match="libegl1.*libosmesa6"):
+        render.gl_backend()

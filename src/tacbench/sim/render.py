@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import weakref
 
 import mujoco
 import numpy as np
@@ -104,6 +105,9 @@ class CameraRenderer:
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._buf = np.empty((height, width, 3), dtype=np.uint8)
+        # Free the GL resources on close(), garbage collection or interpreter exit (atexit runs
+        # finalizers while the OpenGL bindings still exist, unlike __del__ at shutdown).
+        self._finalizer = weakref.finalize(self, _free, self._mjr, self._ctx)
 
     def render(self, data: mujoco.MjData, camera_id: int) -> np.ndarray:
         """Render camera ``camera_id`` for the current ``data``; returns a new (H, W, 3) uint8."""
@@ -117,13 +121,10 @@ class CameraRenderer:
         return np.flipud(self._buf).copy()
 
     def close(self) -> None:
-        if getattr(self, "_ctx", None) is not None:
-            self._mjr.free()
-            self._ctx.free()
-            self._ctx = None
+        self._finalizer()
 
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:
-            pass
+
+def _free(mjr: mujoco.MjrContext, ctx) -> None:
+    ctx.make_current()
+    mjr.free()
+    ctx.free()
