@@ -80,3 +80,14 @@ def test_no_gl_backend_names_packages(monkeypatch):
     monkeypatch.setattr(subprocess, "run", lambda *a, **k: Failed())
     with pytest.raises(RuntimeError, match="libegl1.*libosmesa6"):
         render.gl_backend()
+
+
+def test_solve_ik_reaches_pose(world):
+    from tacbench.tasks.base import gripper_down_quat
+
+    target_q = gripper_down_quat(0.4)
+    assert world.solve_ik([0.55, 0.1, 0.12], target_q)
+    pos, quat = world.ee_pose()
+    np.testing.assert_allclose(pos, [0.55, 0.1, 0.12], atol=1e-4)
+    assert abs(abs(np.dot(quat, target_q)) - 1) < 1e-6
+    world.reset_robot()

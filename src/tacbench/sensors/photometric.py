@@ -42,7 +42,7 @@ def _grad_grid() -> tuple[np.ndarray, np.ndarray]:
 _LIGHT_AZIMUTH_DEG = (90.0, 210.0, 330.0)   # red, green, blue, from pad +x towards +y
 _LIGHT_ELEVATION_DEG = 35.0
 _BASE_RGB = np.array([112.0, 128.0, 140.0])  # flat gel intensity (levels)
-_GAIN = np.array([230.0, 210.0, 240.0])      # levels per unit change of n . l
+_GAIN = np.array([150.0, 135.0, 155.0])      # levels per unit change of n . l
 
 
 def _lights() -> np.ndarray:

@@ -174,11 +174,41 @@ class World:
         d.qvel[:] = 0.0
         d.ctrl[self.gripper_ids] = FINGER_TRAVEL if gripper_open else 0.0
         d.qfrc_applied[:] = 0.0
-        mujoco.mj_forward(self.model, d)
-        self._contacts = None
+        self.forward()
+        self.hold_current_pose()
+
+    def solve_ik(self, pos, quat, iters: int = 100, tol: float = 1e-5) -> bool:
+        """Set the arm joints so the TCP reaches (pos [m], quat w,x,y,z), by damped least squares
+        from the current joints, within joint limits. For placing the robot at reset (it teleports
+        the arm; velocities are zeroed). Returns whether the pose was reached within ``tol``."""
+        m, d = self.model, self.data
+        quat = np.asarray(quat, dtype=float)
+        err = np.zeros(6)
+        cur = np.zeros(4)
+        ok = False
+        for _ in range(iters):
+            mujoco.mj_kinematics(m, d)
+            err[:3] = np.asarray(pos) - d.site_xpos[self.tcp_id]
+            mujoco.mju_mat2Quat(cur, d.site_xmat[self.tcp_id])
+            mujoco.mju_subQuat(err[3:], quat, cur)  # body frame of the TCP
+            err[3:] = d.site_xmat[self.tcp_id].reshape(3, 3) @ err[3:]  # to world frame
+            if np.linalg.norm(err) < tol:
+                ok = True
+                break
+            mujoco.mj_jacSite(m, d, self._jac[:3], self._jac[3:], self.tcp_id)
+            jac = self._jac[:, self.arm_dof]
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
+            q = d.qpos[self.arm_qpos] + dq
+            d.qpos[self.arm_qpos] = np.clip(q, self.arm_lower, self.arm_upper)
+        d.qvel[:] = 0.0
+        self.forward()
+        return ok
+
+    def hold_current_pose(self) -> None:
+        """Point the controller target at the current TCP pose (after teleporting the arm)."""
         pos, quat = self.ee_pose()
-        d.mocap_pos[self.mocap_id] = pos
-        d.mocap_quat[self.mocap_id] = quat
+        self.data.mocap_pos[self.mocap_id] = pos
+        self.data.mocap_quat[self.mocap_id] = quat
 
     # --- control ----------------------------------------------------------------------------
     def apply_action(self, action: np.ndarray) -> None:
