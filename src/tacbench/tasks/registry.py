@@ -29,7 +29,7 @@ def _discover() -> None:
     import tacbench.tasks as pkg
 
     for info in pkgutil.iter_modules(pkg.__path__):
-        if info.name not in ("base", "registry"):
+        if not info.name.startswith("_") and info.name not in ("base", "registry"):
             importlib.import_module(f"tacbench.tasks.{info.name}")
     _discovered = True
 

@@ -1,0 +1,321 @@
+"""Shared machinery of the insertion family: a connector held in the gripper, a socket on the
+table, an in-hand pose randomised as in TacSL, and a phased, compliant expert.
+
+Frames: the connector ("plug") body frame has its origin at the plug's insertion tip centre
+and its z axis pointing from the tip back along the plug (so when inserted, plug z = socket z =
+world up). The socket body is a mocap body (fixed in the world, placed at reset) whose origin is
+the centre of the hole's mouth, z up.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+
+from tacbench.sim import World
+from tacbench.sim.controller import quat_conj, quat_mul, rotvec_to_quat
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, pose_action, quat_yaw, yaw_quat
+
+PHASES = ("align", "approach", "insert", "search", "hold")
+
+
+def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(-1))
+    return q
+
+
+def _pose_mul(pa, qa, pb, qb):
+    """(pa, qa) * (pb, qb) for rigid transforms (position [m], quaternion w,x,y,z)."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, qa)
+    return pa + rot.reshape(3, 3) @ pb, quat_mul(qa, qb)
+
+
+def _pose_inv(p, q):
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, q)
+    return -rot.reshape(3, 3).T @ p, quat_conj(q)
+
+
+class InsertionTask(Task):
+    """Base class; subclasses define the connector and socket geometry (see their docstrings).
+
+    Subclass attributes (metres, radians):
+        SOCKET_TOP: height of the socket mouth above the table.
+        SOCKET_DEPTH: depth of the hole.
+        SUCCESS_DEPTH: insertion depth that counts as inserted.
+        GRASP_HALF_WIDTH: half the plug's width between the pads (finger opening at grasp).
+        PLUG_GRASP_Z: (low, high) distance from the TCP down to the plug tip along the hand z.
+        INHAND_X: (low, high) plug offset along the pad width (hand x).
+        INHAND_TILT: (low, high) plug tilt about the closing axis (hand y).
+        SYMMETRY: equivalent plug yaws about the socket axis: 0 = any (round), 1 = keyed,
+            2 = half-turn symmetric.
+        SOCKET_X, SOCKET_Y, SOCKET_YAW: socket pose ranges.
+        START_OFFSET_XY, START_HEIGHT: start of the plug tip relative to the socket mouth.
+    """
+
+    max_episode_steps = 150
+    SOCKET_TOP: ClassVar[float] = 0.03
+    SOCKET_DEPTH: ClassVar[float] = 0.02
+    SUCCESS_DEPTH: ClassVar[float] = 0.01
+    GRASP_HALF_WIDTH: ClassVar[float] = 0.006
+    PLUG_GRASP_Z: ClassVar[tuple[float, float]] = (0.034, 0.042)
+    INHAND_X: ClassVar[tuple[float, float]] = (-0.002, 0.002)
+    INHAND_TILT: ClassVar[tuple[float, float]] = (-0.17, 0.17)
+    SYMMETRY: ClassVar[int] = 0
+    SOCKET_X: ClassVar[tuple[float, float]] = (0.48, 0.58)
+    SOCKET_Y: ClassVar[tuple[float, float]] = (-0.10, 0.10)
+    SOCKET_YAW: ClassVar[tuple[float, float]] = (-np.pi / 4, np.pi / 4)
+    START_OFFSET_XY: ClassVar[float] = 0.02
+    START_HEIGHT: ClassVar[tuple[float, float]] = (0.04, 0.07)
+    SETTLE_STEPS: ClassVar[int] = 6
+
+    # --- to be provided by subclasses -------------------------------------------------------
+    def build_plug(self, body: mujoco.MjsBody) -> None:
+        raise NotImplementedError
+
+    def build_socket(self, spec: mujoco.MjSpec, body: mujoco.MjsBody) -> None:
+        raise NotImplementedError
+
+    # --- scene ------------------------------------------------------------------------------
+    def build(self, spec: mujoco.MjSpec) -> None:
+        plug = spec.worldbody.add_body(name="plug", pos=[0.5, 0.0, 0.2])
+        plug.add_freejoint(name="plug_joint")
+        self.build_plug(plug)
+        socket = spec.worldbody.add_body(name="socket", mocap=True, pos=[0.5, 0.0, self.SOCKET_TOP])
+        self.build_socket(spec, socket)
+
+    def bind(self, world: World) -> None:
+        m = world.model
+        self._plug_joint = m.joint("plug_joint").id
+        self._plug_body = m.body("plug").id
+        self._socket_body = m.body("socket").id
+        self._socket_mocap = m.body("socket").mocapid[0]
+        self._plug_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._plug_body]
+        self._socket_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._socket_body]
+        self._phase, self._counter, self._search_t = 0, 0, 0.0
+        self._best_depth = -np.inf
+
+    # --- episode ----------------------------------------------------------------------------
+    def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
+        d = world.data
+        sx, sy = rng.uniform(self.SOCKET_X[0], self.SOCKET_X[1]), rng.uniform(self.SOCKET_Y[0], self.SOCKET_Y[1])
+        syaw = rng.uniform(*self.SOCKET_YAW)
+        d.mocap_pos[self._socket_mocap] = [sx, sy, self.SOCKET_TOP]
+        d.mocap_quat[self._socket_mocap] = yaw_quat(syaw)
+
+        grasp_z = rng.uniform(*self.PLUG_GRASP_Z)
+        inhand_x = rng.uniform(*self.INHAND_X)
+        tilt = rng.uniform(*self.INHAND_TILT)
+        off = rng.uniform(-self.START_OFFSET_XY, self.START_OFFSET_XY, size=2)
+        height = rng.uniform(*self.START_HEIGHT)
+        # Hand yaw: the one closest to zero that presents the plug in its socket orientation.
+        hand_yaw = self._nearest_insert_yaw(syaw, 0.0)
+        hand_yaw += rng.uniform(-0.15, 0.15) if self.SYMMETRY != 0 else rng.uniform(-0.3, 0.3)
+        tcp = np.array([sx + off[0], sy + off[1], self.SOCKET_TOP + height + grasp_z])
+        world.solve_ik(tcp, gripper_down_quat(hand_yaw))
+
+        # Plug in the hand: plug z = -hand z tilted about hand y; the tip grasp_z below the
+        # grasp point, which sits inhand_x along the pad width from the TCP.
+        tcp_pos, tcp_quat = world.ee_pose()
+        rel_q = quat_mul(rotvec_to_quat(np.array([0.0, tilt, 0.0])), np.array([0.0, 1.0, 0.0, 0.0]))
+        rel_rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rel_rot, rel_q)
+        tip_in_hand = np.array([inhand_x, 0.0, 0.0]) + rel_rot.reshape(3, 3) @ np.array([0.0, 0.0, -grasp_z])
+        pos, quat = _pose_mul(tcp_pos, tcp_quat, tip_in_hand, rel_q)
+        adr = world.model.jnt_qposadr[self._plug_joint]
+        d.qpos[adr : adr + 3] = pos
+        d.qpos[adr + 3 : adr + 7] = quat
+        d.qpos[world.finger_qpos] = self.GRASP_HALF_WIDTH - 0.0003
+        d.ctrl[world.gripper_ids] = 0.0
+        d.qvel[:] = 0.0
+        world.forward()
+        world.hold_current_pose()
+        for _ in range(self.SETTLE_STEPS):
+            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+            world.step()
+        self._phase, self._counter, self._search_t = 0, 0, 0.0
+        self._best_depth = -np.inf
+        self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
+
+    def _nearest_insert_yaw(self, socket_yaw: float, current: float) -> float:
+        if self.SYMMETRY == 0:
+            return current
+        period = 2 * np.pi / self.SYMMETRY
+        return float(current + ((socket_yaw - current + period / 2) % period - period / 2))
+
+    # --- evaluation -------------------------------------------------------------------------
+    def _plug_pose(self, world: World):
+        d = world.data
+        return d.xpos[self._plug_body].copy(), d.xquat[self._plug_body].copy()
+
+    def _socket_pose(self, world: World):
+        d = world.data
+        return d.mocap_pos[self._socket_mocap].copy(), d.mocap_quat[self._socket_mocap].copy()
+
+    def _tip_in_socket(self, world: World) -> np.ndarray:
+        """Plug tip position in the socket frame [m] (z < 0 = inside the hole)."""
+        tip, _ = self._plug_pose(world)
+        spos, squat = self._socket_pose(world)
+        ip, iq = _pose_inv(spos, squat)
+        return _pose_mul(ip, iq, tip, np.array([1.0, 0, 0, 0]))[0]
+
+    def _axis_error(self, world: World) -> float:
+        """Angle [rad] between the plug axis and the socket axis."""
+        _, q = self._plug_pose(world)
+        _, sq = self._socket_pose(world)
+        rel = quat_mul(quat_conj(sq), q)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, rel)
+        return float(np.arccos(np.clip(rot[8], -1.0, 1.0)))
+
+    def evaluate(self, world: World) -> dict[str, Any]:
+        tip = self._tip_in_socket(world)
+        depth = float(-tip[2])
+        lateral = float(np.linalg.norm(tip[:2]))
+        in_hand = any(
+            geoms_touching(world, world.model.geom(p).id, g) for p in world.names.pad_geoms for g in self._plug_geoms
+        )
+        return {
+            "success": bool(depth >= self.SUCCESS_DEPTH and lateral < 0.003),
+            "insertion_depth": depth,
+            "lateral_error": lateral,
+            "axis_error": self._axis_error(world),
+            "plug_in_hand": bool(in_hand),
+        }
+
+    def dense_reward(self, world: World, metrics: dict[str, Any]) -> float:
+        if metrics["success"]:
+            return 5.0
+        align = 1.0 - np.tanh(20.0 * metrics["lateral_error"])
+        height = 1.0 - np.tanh(20.0 * max(metrics["insertion_depth"] * -1.0, 0.0))
+        depth = np.clip(metrics["insertion_depth"] / self.SUCCESS_DEPTH, 0.0, 1.0)
+        upright = 1.0 - np.tanh(5.0 * metrics["axis_error"])
+        return float(align + height * align + 2.0 * depth + 0.5 * upright - 0.5)
+
+    # --- expert -----------------------------------------------------------------------------
+    def _hand_goal(self, world: World, tip_goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hand (TCP) pose that puts the plug tip at ``tip_goal`` (world) with the plug axis along
+        the socket axis, given the plug's current pose in the hand (privileged)."""
+        tcp_p, tcp_q = world.ee_pose()
+        plug_p, plug_q = self._plug_pose(world)
+        ip, iq = _pose_inv(tcp_p, tcp_q)
+        rel_p, rel_q = _pose_mul(ip, iq, plug_p, plug_q)  # plug in the hand frame
+        _, squat = self._socket_pose(world)
+        # Desired plug orientation: socket orientation, yaw as close as allowed to the current one.
+        cur_yaw = quat_yaw(plug_q)
+        syaw = quat_yaw(squat)
+        yaw = self._nearest_insert_yaw(syaw, cur_yaw) if self.SYMMETRY else cur_yaw
+        plug_goal_q = yaw_quat(yaw)
+        inv_rp, inv_rq = _pose_inv(rel_p, rel_q)
+        return _pose_mul(tip_goal, plug_goal_q, inv_rp, inv_rq)
+
+    def expert_action(self, world: World) -> np.ndarray:
+        spos, _ = self._socket_pose(world)
+        tip = self._tip_in_socket(world)
+        phase = PHASES[self._phase]
+
+        def towards(tip_goal, speed=1.0):
+            pos, quat = self._hand_goal(world, tip_goal)
+            return pose_action(world, pos, quat, close=True, speed=speed)
+
+        tcp_pos, _ = world.ee_pose()
+        if phase == "align":
+            goal = spos + np.array([0.0, 0.0, 0.012])
+            act = towards(goal)
+            if np.linalg.norm(tip - np.array([0, 0, 0.012])) < 0.002 and self._axis_error(world) < 0.01:
+                self._advance()
+        elif phase == "approach":
+            act = towards(spos + np.array([0.0, 0.0, 0.001]), speed=0.4)
+            if tip[2] < 0.002 and np.linalg.norm(tip[:2]) < 0.0015:
+                self._advance()
+        elif phase in ("insert", "search"):
+            depth = -tip[2]
+            if phase == "search":
+                # Archimedean spiral of the tip around the hole axis while pressing lightly.
+                self._search_t += 1.0
+                r = min(0.0005 * self._search_t / 4.0, 0.004)
+                ang = 0.9 * self._search_t
+                xy = np.array([np.cos(ang), np.sin(ang)]) * r
+            else:
+                xy = np.zeros(2)
+            goal = spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH * 0.8])
+            pos, quat = self._hand_goal(world, goal)
+            # Press at most 4 mm ahead of the measured pose (about 20 N with the default gains).
+            step = pos - tcp_pos
+            step[2] = max(step[2], -0.004)
+            act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
+            if depth > self._best_depth + 0.0005:
+                self._best_depth = depth
+                self._counter = 0
+            else:
+                self._counter += 1
+            if depth >= self.SUCCESS_DEPTH + 0.002:
+                self._phase = PHASES.index("hold")
+            elif phase == "insert" and self._counter > 8:
+                self._phase = PHASES.index("search")
+                self._counter = 0
+        else:  # hold in place
+            act = pose_action(world, world.data.mocap_pos[world.mocap_id].copy(),
+                              world.data.mocap_quat[world.mocap_id].copy(), close=True)
+        return act
+
+    def _advance(self) -> None:
+        self._phase = min(self._phase + 1, len(PHASES) - 1)
+        self._counter = 0
+
+    @property
+    def expert_phase(self) -> str:
+        return PHASES[self._phase]
+
+    def get_state(self) -> dict[str, Any]:
+        return {"phase": self._phase, "counter": self._counter, "search_t": self._search_t,
+                "best_depth": self._best_depth, "inhand": dict(self._inhand)}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self._phase = int(state["phase"])
+        self._counter = int(state["counter"])
+        self._search_t = float(state["search_t"])
+        self._best_depth = float(state["best_depth"])
+        self._inhand = dict(state["inhand"])
+
+
+def add_ring_socket(
+    body: mujoco.MjsBody, hole_radius: float, depth: float, outer: float, sides: int = 16, rgba=(0.3, 0.35, 0.45, 1)
+) -> None:
+    """A socket block whose round hole is a regular ``sides``-gon with inscribed radius
+    ``hole_radius`` [m] (the clearance is measured to the flat faces), mouth at the body origin."""
+    thick = outer - hole_radius
+    half_t = np.tan(np.pi / sides) * outer
+    for k in range(sides):
+        a = 2 * np.pi * k / sides
+        r = hole_radius + thick / 2
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[thick / 2, half_t, depth / 2],
+            pos=[r * np.cos(a), r * np.sin(a), -depth / 2], quat=yaw_quat(a).tolist(), rgba=list(rgba),
+            friction=[0.3, 0.005, 0.0001],
+        )
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[outer, 0.005, 0], pos=[0, 0, -depth - 0.005], rgba=list(rgba)
+    )
+
+
+def add_slot(body: mujoco.MjsBody, centre, size, depth: float, frame: float, rgba) -> None:
+    """Four wall boxes bounding a rectangular slot of ``size`` (x, y) [m] centred at ``centre``
+    (x, y) in the socket frame, each wall ``frame`` thick, from the mouth (z = 0) down to -depth."""
+    cx, cy = centre
+    sx, sy = size[0] / 2, size[1] / 2
+    walls = (
+        ((cx + sx + frame / 2, cy), (frame / 2, sy + frame)),
+        ((cx - sx - frame / 2, cy), (frame / 2, sy + frame)),
+        ((cx, cy + sy + frame / 2), (sx, frame / 2)),
+        ((cx, cy - sy - frame / 2), (sx, frame / 2)),
+    )
+    for (px, py), (hx, hy) in walls:
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, depth / 2], pos=[px, py, -depth / 2], rgba=list(rgba),
+            friction=[0.3, 0.005, 0.0001],
+        )
