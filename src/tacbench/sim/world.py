@@ -86,6 +86,11 @@ def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     opt.impratio = cfg.impratio
     opt.noslip_iterations = cfg.noslip_iterations
+    # Stiff contacts for rigid parts (timeconst 2.5 physics steps, hard impedance): a soft
+    # default lets a 20 N press sink a millimetre into a table, which a sub-millimetre insertion
+    # would notice. Compliant parts (the gel pads) set their own solref.
+    spec.default.geom.solref = [max(0.005, 2.5 * cfg.timestep), 1.0]
+    spec.default.geom.solimp = [0.95, 0.99, 0.001, 0.5, 2.0]
     h, w = cfg.camera_size
     spec.visual.global_.offwidth = max(640, w)
     spec.visual.global_.offheight = max(480, h)
@@ -167,7 +172,9 @@ class World:
         ).astype(np.float32)
 
     def reset_robot(self, arm_qpos=None, gripper_open: bool = True) -> None:
-        """Place the arm (default: home posture), zero velocities, target the current pose."""
+        """Reset all physics state (positions, velocities, solver warm start, time, mocap), place
+        the arm (default: home posture) and target the current pose."""
+        mujoco.mj_resetData(self.model, self.data)
         d = self.data
         d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
         d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0

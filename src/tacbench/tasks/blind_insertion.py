@@ -1,0 +1,187 @@
+"""Blind Insertion: find a hidden socket by touch and insert the held peg, in the dark."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from tacbench.sim import World
+from tacbench.tasks._insertion import PHASES, InsertionTask
+from tacbench.tasks.base import pose_action, yaw_quat
+from tacbench.tasks.registry import register_task
+
+SEARCH_PHASES = ("align", "approach", "search", "insert", "hold")
+
+
+@register_task
+class BlindInsertion(InsertionTask):
+    """Locate the socket by contact and insert the peg, with no informative camera image.
+
+    **Task**: the peg of :class:`~tacbench.tasks.peg_insertion.PegInsertion` (diameter 12.0 mm)
+    must go into a hole (16-sided, inscribed diameter 12.8 mm, 20 mm deep) flush with a large
+    plate whose surface is 30 mm above the table. The mouth has a 45-degree, 3 mm chamfer
+    (outer diameter 18.8 mm). The scene lights are off (ambient light only, about 3 %), so the
+    workspace camera sees an almost black image and the flush hole cannot be seen.
+
+    **Randomizations** (episode seed): hole x in [0.48, 0.58] m, y in [-0.10, 0.10] m; in-hand
+    pose as in peg insertion; the expert's prior on the hole position is off by a uniformly
+    random offset in a disc of radius 8 mm (larger than the 3.4 mm capture range of the chamfer,
+    so most episodes need a search); start +-20 mm beside and 40-70 mm above the prior.
+
+    **Success**: peg tip at least 10 mm inside the hole, within 3 mm of its axis, for 0.5 s.
+
+    **Dense reward**: as peg insertion (measured from the true hole).
+
+    **Expert** (phases align, approach, search, insert, hold): it knows the in-hand pose (to
+    hold the peg upright) and only the noisy prior on the hole position. It lowers the peg until
+    it touches the plate, then traces an Archimedean spiral (2.5 mm pitch) around the prior while
+    pressing lightly; when the tip drops into the chamfer (depth > 1 mm) it stops resisting
+    laterally (its target follows the tip), so the chamfer centres the peg, and pushes it in.
+
+    **Touch phase**: the whole search: the hole is found only by the contact drop and the shear
+    of the peg against the chamfer.
+    """
+
+    name = "blind_insertion"
+    max_episode_steps = 250
+    PEG_RADIUS = 0.006
+    PEG_LENGTH = 0.050
+    HOLE_RADIUS = 0.0064
+    CHAMFER = 0.003
+    GRASP_HALF_WIDTH = PEG_RADIUS
+    PLUG_GRASP_Z = (0.036, 0.044)
+    SOCKET_YAW = (0.0, 0.0)
+    PRIOR_RADIUS = 0.008
+    SPIRAL_PITCH = 0.0025
+
+    def build(self, spec: mujoco.MjSpec) -> None:
+        super().build(spec)
+        for light in spec.lights:
+            light.active = False
+        spec.visual.headlight.ambient = [0.03, 0.03, 0.03]
+        spec.visual.headlight.diffuse = [0.0, 0.0, 0.0]
+        spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+
+    def build_plug(self, body: mujoco.MjsBody) -> None:
+        g = body.add_geom(
+            name="peg_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[self.PEG_RADIUS, self.PEG_LENGTH / 2, 0],
+            pos=[0, 0, self.PEG_LENGTH / 2], rgba=[0.85, 0.6, 0.15, 1], friction=[0.8, 0.01, 0.0001], condim=4,
+        )
+        g.mass = 0.03
+
+    def build_socket(self, spec: mujoco.MjSpec, body: mujoco.MjsBody) -> None:
+        grey = [0.45, 0.45, 0.47, 1]
+        sides, outer, depth, ch = 16, 0.022, self.SOCKET_DEPTH, self.CHAMFER
+        r_in, r_mid = self.HOLE_RADIUS, self.HOLE_RADIUS + ch
+        fric = [0.3, 0.005, 0.0001]
+        box = mujoco.mjtGeom.mjGEOM_BOX
+        for k in range(sides):
+            a = 2 * np.pi * k / sides
+            rot = yaw_quat(a)
+            c, s = np.cos(a), np.sin(a)
+            # Lower walls (below the chamfer) and upper walls (outside it).
+            for r0, z0, z1 in ((r_in, -depth, -ch), (r_mid, -ch, 0.0)):
+                half_t = np.tan(np.pi / sides) * outer
+                r = (r0 + outer) / 2
+                body.add_geom(type=box, size=[(outer - r0) / 2, half_t, (z1 - z0) / 2],
+                              pos=[r * c, r * s, (z0 + z1) / 2], quat=rot.tolist(), rgba=grey, friction=fric)
+            # Chamfer facet: a box whose top face runs from (r_in, -ch) up to (r_mid, 0).
+            t = 0.003
+            centre_r = (r_in + r_mid) / 2 + t / 2 / np.sqrt(2)
+            centre_z = -ch / 2 - t / 2 / np.sqrt(2)
+            tilt = np.array([np.cos(-np.pi / 8), 0.0, np.sin(-np.pi / 8), 0.0])  # -45 deg about y
+            quat = np.zeros(4)
+            mujoco.mju_mulQuat(quat, rot, tilt)
+            body.add_geom(type=box, size=[ch * np.sqrt(2) / 2, np.tan(np.pi / sides) * r_mid + 0.0003, t / 2],
+                          pos=[centre_r * c, centre_r * s, centre_z], quat=quat.tolist(), rgba=grey, friction=fric)
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[outer, (self.SOCKET_TOP - depth) / 2, 0],
+                      pos=[0, 0, -depth - (self.SOCKET_TOP - depth) / 2], rgba=grey)
+        # The plate around it, flush with the mouth, down to the table.
+        half, hole = 0.2, 0.014
+        h = self.SOCKET_TOP / 2
+        for px, py, sx, sy in (((half + hole) / 2, 0, (half - hole) / 2, half),
+                               (-(half + hole) / 2, 0, (half - hole) / 2, half),
+                               (0, (half + hole) / 2, hole, (half - hole) / 2),
+                               (0, -(half + hole) / 2, hole, (half - hole) / 2)):
+            body.add_geom(type=box, size=[sx, sy, h], pos=[px, py, -h], rgba=grey, friction=[0.5, 0.005, 0.0001])
+
+    # --- episode ----------------------------------------------------------------------------
+    def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
+        super().initialize_episode(world, rng)
+        r = self.PRIOR_RADIUS * np.sqrt(rng.uniform())
+        a = rng.uniform(-np.pi, np.pi)
+        self._prior = self._socket_pose(world)[0] + np.array([r * np.cos(a), r * np.sin(a), 0.0])
+
+    # --- expert -----------------------------------------------------------------------------
+    def expert_action(self, world: World) -> np.ndarray:
+        spos, _ = self._socket_pose(world)
+        tip_w, _ = self._plug_pose(world)
+        depth = spos[2] - tip_w[2]  # below the plate surface; the plate is flat, so this is known
+        phase = SEARCH_PHASES[self._phase]
+        tcp_pos, _ = world.ee_pose()
+        press = 0.004  # target leads the hand downwards by this much while in contact [m]
+
+        def goal_action(tip_goal, speed=1.0, max_down=None):
+            pos, quat = self._hand_goal(world, tip_goal)
+            if max_down is not None:
+                pos = pos.copy()
+                pos[2] = max(pos[2], tcp_pos[2] - max_down)
+            return pose_action(world, pos, quat, close=True, speed=speed)
+
+        if phase == "align":
+            act = goal_action(self._prior + [0.0, 0.0, 0.012])
+            if np.linalg.norm(tip_w - (self._prior + [0.0, 0.0, 0.012])) < 0.002 and self._axis_error(world) < 0.01:
+                self._advance()
+        elif phase == "approach":
+            act = goal_action(self._prior - [0.0, 0.0, 0.01], speed=0.4, max_down=press)
+            self._counter += 1
+            if depth > -0.0005 or self._counter > 40:
+                self._advance()
+        elif phase == "search":
+            self._search_t += 1.0
+            # Spiral r = pitch * theta / (2 pi), advancing about 2.5 mm of arc per step.
+            theta = np.sqrt(2 * 2 * np.pi * 0.0025 * self._search_t / self.SPIRAL_PITCH)
+            r = self.SPIRAL_PITCH * theta / (2 * np.pi)
+            goal = self._prior + np.array([r * np.cos(theta), r * np.sin(theta), -0.01])
+            act = goal_action(goal, speed=0.5, max_down=press / 2)
+            if depth > 0.001:
+                self._advance()
+            elif r > self.PRIOR_RADIUS + 0.004:  # missed it: start again at the prior
+                self._search_t = 0.0
+        elif phase == "insert":
+            # Admittance: move the target laterally along the contact force, which the
+            # impedance controller shows as the hand lagging its target (the chamfer pushes the
+            # peg towards the axis); press down.
+            lag = (tcp_pos - world.data.mocap_pos[world.mocap_id])[:2]
+            xy = tip_w[:2] + 3.0 * lag
+            act = goal_action(np.array([xy[0], xy[1], spos[2] - 0.016]), speed=0.4, max_down=press)
+            self._counter = self._counter + 1 if depth < 0.0005 else 0
+            if depth >= self.SUCCESS_DEPTH + 0.002:
+                self._advance()
+            elif self._counter > 5:  # slipped out of the chamfer: search again from here
+                self._phase = SEARCH_PHASES.index("search")
+                self._counter = 0
+        else:
+            act = pose_action(world, world.data.mocap_pos[world.mocap_id].copy(),
+                              world.data.mocap_quat[world.mocap_id].copy(), close=True)
+        return act
+
+    def _advance(self) -> None:
+        self._phase = min(self._phase + 1, len(SEARCH_PHASES) - 1)
+        self._counter = 0
+
+    @property
+    def expert_phase(self) -> str:
+        return SEARCH_PHASES[self._phase]
+
+    def get_state(self) -> dict[str, Any]:
+        return {**super().get_state(), "prior": self._prior.copy()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        self._prior = np.array(state["prior"], dtype=float)
+
+
+del PHASES
