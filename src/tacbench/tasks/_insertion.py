@@ -72,6 +72,9 @@ class InsertionTask(Task):
     START_OFFSET_XY: ClassVar[float] = 0.02
     START_HEIGHT: ClassVar[tuple[float, float]] = (0.04, 0.07)
     SETTLE_STEPS: ClassVar[int] = 6
+    # Whether the expert reads the true in-hand pose (True) or assumes the nominal grasp (False:
+    # what a policy without touch can assume, since the fingers hide the grasp from the camera).
+    privileged_inhand: bool = True
 
     # --- to be provided by subclasses -------------------------------------------------------
     def build_plug(self, body: mujoco.MjsBody) -> None:
@@ -141,6 +144,11 @@ class InsertionTask(Task):
         self._best_depth = -np.inf
         self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
 
+    def nominal_inhand(self) -> tuple[np.ndarray, np.ndarray]:
+        """Plug tip pose in the hand frame for the centre of the in-hand randomisation."""
+        grasp_z = 0.5 * (self.PLUG_GRASP_Z[0] + self.PLUG_GRASP_Z[1])
+        return np.array([0.0, 0.0, grasp_z]), np.array([0.0, 1.0, 0.0, 0.0])
+
     def _nearest_insert_yaw(self, socket_yaw: float, current: float) -> float:
         if self.SYMMETRY == 0:
             return current
@@ -152,20 +160,28 @@ class InsertionTask(Task):
         d = world.data
         return d.xpos[self._plug_body].copy(), d.xquat[self._plug_body].copy()
 
+    def _expert_plug_pose(self, world: World):
+        """The plug pose the expert acts on: true, or the hand pose times the nominal grasp."""
+        if self.privileged_inhand:
+            return self._plug_pose(world)
+        tcp_p, tcp_q = world.ee_pose()
+        return _pose_mul(tcp_p, tcp_q, *self.nominal_inhand())
+
     def _socket_pose(self, world: World):
         d = world.data
         return d.mocap_pos[self._socket_mocap].copy(), d.mocap_quat[self._socket_mocap].copy()
 
-    def _tip_in_socket(self, world: World) -> np.ndarray:
-        """Plug tip position in the socket frame [m] (z < 0 = inside the hole)."""
-        tip, _ = self._plug_pose(world)
+    def _tip_in_socket(self, world: World, expert: bool = False) -> np.ndarray:
+        """Plug tip position in the socket frame [m] (z < 0 = inside the hole); ``expert``: as
+        the expert believes it to be."""
+        tip, _ = self._expert_plug_pose(world) if expert else self._plug_pose(world)
         spos, squat = self._socket_pose(world)
         ip, iq = _pose_inv(spos, squat)
         return _pose_mul(ip, iq, tip, np.array([1.0, 0, 0, 0]))[0]
 
-    def _axis_error(self, world: World) -> float:
+    def _axis_error(self, world: World, expert: bool = False) -> float:
         """Angle [rad] between the plug axis and the socket axis."""
-        _, q = self._plug_pose(world)
+        _, q = self._expert_plug_pose(world) if expert else self._plug_pose(world)
         _, sq = self._socket_pose(world)
         rel = quat_mul(quat_conj(sq), q)
         rot = np.zeros(9)
@@ -201,7 +217,7 @@ class InsertionTask(Task):
         """Hand (TCP) pose that puts the plug tip at ``tip_goal`` (world) with the plug axis along
         the socket axis, given the plug's current pose in the hand (privileged)."""
         tcp_p, tcp_q = world.ee_pose()
-        plug_p, plug_q = self._plug_pose(world)
+        plug_p, plug_q = self._expert_plug_pose(world)
         ip, iq = _pose_inv(tcp_p, tcp_q)
         rel_p, rel_q = _pose_mul(ip, iq, plug_p, plug_q)  # plug in the hand frame
         _, squat = self._socket_pose(world)
@@ -215,7 +231,7 @@ class InsertionTask(Task):
 
     def expert_action(self, world: World) -> np.ndarray:
         spos, _ = self._socket_pose(world)
-        tip = self._tip_in_socket(world)
+        tip = self._tip_in_socket(world, expert=True)
         phase = PHASES[self._phase]
 
         def towards(tip_goal, speed=1.0):
@@ -226,7 +242,7 @@ class InsertionTask(Task):
         if phase == "align":
             goal = spos + np.array([0.0, 0.0, 0.012])
             act = towards(goal)
-            if np.linalg.norm(tip - np.array([0, 0, 0.012])) < 0.002 and self._axis_error(world) < 0.01:
+            if np.linalg.norm(tip - np.array([0, 0, 0.012])) < 0.002 and self._axis_error(world, True) < 0.01:
                 self._advance()
         elif phase == "approach":
             act = towards(spos + np.array([0.0, 0.0, 0.001]), speed=0.4)

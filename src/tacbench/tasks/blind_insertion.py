@@ -55,6 +55,9 @@ class BlindInsertion(InsertionTask):
     SOCKET_YAW = (0.0, 0.0)
     PRIOR_RADIUS = 0.008
     SPIRAL_PITCH = 0.0025
+    # True: the expert's prior is the centre of the socket's reset range instead of the noisy
+    # privileged estimate (what a policy that cannot see the hole could assume).
+    prior_from_range: bool = False
 
     def build(self, spec: mujoco.MjSpec) -> None:
         super().build(spec)
@@ -113,11 +116,13 @@ class BlindInsertion(InsertionTask):
         r = self.PRIOR_RADIUS * np.sqrt(rng.uniform())
         a = rng.uniform(-np.pi, np.pi)
         self._prior = self._socket_pose(world)[0] + np.array([r * np.cos(a), r * np.sin(a), 0.0])
+        if self.prior_from_range:
+            self._prior[:2] = [np.mean(self.SOCKET_X), np.mean(self.SOCKET_Y)]
 
     # --- expert -----------------------------------------------------------------------------
     def expert_action(self, world: World) -> np.ndarray:
         spos, _ = self._socket_pose(world)
-        tip_w, _ = self._plug_pose(world)
+        tip_w, _ = self._expert_plug_pose(world)
         depth = spos[2] - tip_w[2]  # below the plate surface; the plate is flat, so this is known
         phase = SEARCH_PHASES[self._phase]
         tcp_pos, _ = world.ee_pose()
@@ -132,7 +137,7 @@ class BlindInsertion(InsertionTask):
 
         if phase == "align":
             act = goal_action(self._prior + [0.0, 0.0, 0.012])
-            if np.linalg.norm(tip_w - (self._prior + [0.0, 0.0, 0.012])) < 0.002 and self._axis_error(world) < 0.01:
+            if np.linalg.norm(tip_w - (self._prior + [0.0, 0.0, 0.012])) < 0.002 and self._axis_error(world, True) < 0.01:
                 self._advance()
         elif phase == "approach":
             act = goal_action(self._prior - [0.0, 0.0, 0.01], speed=0.4, max_down=press)
