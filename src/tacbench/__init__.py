@@ -8,9 +8,7 @@
 __version__ = "0.1.0"
 
 from tacbench.envs import EnvConfig, make, make_vec, register_all
-def list_sensors():  # TMP until the sensor registry lands
-    return ["none"]
-
+from tacbench.sensors import list_sensors
 from tacbench.tasks import list_tasks
 
 register_all()

@@ -18,7 +18,7 @@ def test_unknown_task_lists_valid_names():
 
 
 def test_unknown_sensor_lists_valid_names():
-    with pytest.raises(ValueError, match="valid sensors"):
+    with pytest.raises(ValueError, match="unknown sensor.*gelsight_mini"):
         tacbench.make("stack_cube", sensor="no_such_sensor")
 
 

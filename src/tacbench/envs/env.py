@@ -10,6 +10,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from tacbench import sensors
+from tacbench.envs.touch import Touch, robot_config_for
 from tacbench.sim import SimConfig, World, new_scene
 from tacbench.tasks import get_task
 
@@ -83,11 +85,14 @@ class TacBenchEnv(gym.Env):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.task = get_task(task)()
-        self.sensor = _get_sensor(self.cfg.sensor)
-        sim_cfg = self.cfg.sim
+        self.sensor = sensors.get_sensor(self.cfg.sensor)
+        self.touch = Touch(self.sensor)
+        sim_cfg = dataclasses.replace(self.cfg.sim, robot=robot_config_for(self.sensor, self.cfg.sim.robot))
         spec, names = new_scene(sim_cfg)
+        names = self.touch.mount(spec, names, sim_cfg.robot)
         self.task.build(spec)
         self.world = World(spec, names, sim_cfg)
+        self.touch.bind(self.world.model)
         self.task.bind(self.world)
         self.metadata = {**self.metadata, "render_fps": sim_cfg.control_hz}
         self.max_episode_steps = self.cfg.max_episode_steps or self.task.max_episode_steps
@@ -98,6 +103,7 @@ class TacBenchEnv(gym.Env):
             h, w = sim_cfg.camera_size
             spaces["rgb"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
         spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
+        spaces.update(self.touch.spaces())
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self._elapsed = 0
@@ -110,6 +116,7 @@ class TacBenchEnv(gym.Env):
         super().reset(seed=seed)
         self.world.reset_robot()
         self.task.initialize_episode(self.world, self.np_random)
+        self.touch.reset()
         self._elapsed = 0
         self._held = 0
         self._success_ever = False
@@ -152,11 +159,19 @@ class TacBenchEnv(gym.Env):
         """The task's privileged expert action for the current state, (7,) float32."""
         return np.clip(self.task.expert_action(self.world), -1.0, 1.0).astype(np.float32)
 
+    def tactile_raw(self) -> dict[str, np.ndarray]:
+        """Raw touch behind the last tactile observation: ``depth`` (2, H, W) [m] and ``shear``
+        (2, H, W, 2) [m] at the sensor's native depth resolution in each pad's frame (see
+        :mod:`tacbench.sensors.contact`), ``normal_force`` (2,) [N]; left pad first. Empty for
+        ``sensor="none"``."""
+        return self.touch.raw()
+
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue this episode exactly: physics, task, episode counters."""
         return {
             "physics": self.world.get_state(),
             "task": copy.deepcopy(self.task.get_state()),
+            "touch": copy.deepcopy(self.touch.get_state()),
             "elapsed": self._elapsed,
             "held": self._held,
             "success_ever": self._success_ever,
@@ -166,6 +181,7 @@ class TacBenchEnv(gym.Env):
     def set_state(self, state: dict[str, Any]) -> None:
         self.world.set_state(state["physics"])
         self.task.set_state(copy.deepcopy(state["task"]))
+        self.touch.set_state(copy.deepcopy(state["touch"]))
         self._elapsed = int(state["elapsed"])
         self._held = int(state["held"])
         self._success_ever = bool(state["success_ever"])
@@ -178,6 +194,7 @@ class TacBenchEnv(gym.Env):
         if self.cfg.observe_rgb:
             obs["rgb"] = self.world.render()
         obs["proprio"] = self.world.proprio()
+        obs.update(self.touch.observe(self.world.model, self.world.data, self.np_random))
         self._last_obs = obs
         return obs
 
@@ -192,9 +209,3 @@ class TacBenchEnv(gym.Env):
             "sim_unstable": bool(unstable),
             "elapsed_steps": self._elapsed,
         }
-
-
-def _get_sensor(name: str):
-    if name != "none":
-        raise ValueError(f"unknown sensor {name!r}; valid sensors: none")
-    return None

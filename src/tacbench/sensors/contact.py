@@ -38,8 +38,9 @@ Observation-rate evaluation
 In ``mj_step`` the sensor costs 0.1-0.4 ms per pad per physics step while in contact (80x60 to
 160x120 taxels). Pads are therefore compiled with ``nsample=1`` and an effectively infinite
 ``interval`` so MuJoCo skips them during stepping (after the first step); :meth:`TouchReader.read`
-switches them on for one ``mj_forward`` at the current state and restores the interval and the
-solver warm start, so reading touch does not change the physics trajectory. The cost of
+switches them on for one ``mj_forward`` at the current state and restores the interval (and,
+defensively, the solver warm start, which ``mj_forward`` leaves alone in 4.0.1), so reading touch
+does not change the physics trajectory (tested bit for bit). The cost of
 ``nsample=1``: each pad adds ``3 N + 3`` numbers to ``mjData.history`` (part of mjSTATE_PHYSICS).
 """
 
@@ -209,7 +210,13 @@ class TouchReading:
 
 
 class TouchReader:
-    """Reads the pads ``pads`` of a compiled ``model`` at the observation rate."""
+    """Reads the pads ``pads`` of a compiled ``model`` at the observation rate.
+
+    :meth:`read` briefly changes ``model.sensor_interval`` of its pads: do not share one
+    ``MjModel`` between threads that read touch concurrently (one model per env, as usual).
+    A heightfield or ``sdf`` geom touching a pad makes ``mj_forward`` raise
+    ``mujoco.FatalError`` ("geomDistance: sdf collisions not available for geom type 1").
+    """
 
     def __init__(self, model: mujoco.MjModel, pads: list[PadHandle]):
         if not pads:

@@ -1,10 +1,10 @@
 """Torch path of the GelSight renderer (CPU or CUDA), the same pipeline as
 :mod:`tacbench.sensors.optical` on tensors.
 
-Agreement with numpy (noise off, float32 both): floating-point summation order differs between
-the two libraries, so a pixel whose value lies within rounding of a half level, or whose surface
-gradient lies on a table-bin boundary, can differ: measured max |difference| a few levels on
-well under 1% of pixels, mean |difference| below 0.02 levels. Tested bound: mean |diff| < 0.05
+Agreement with numpy (noise off, float32 both): on CPU here the two paths gave identical images
+(max |difference| 0). Summation order can differ between BLAS libraries and devices, so a pixel
+within rounding of a half level, or a surface gradient on a table-bin boundary, may differ by
+one level or one table step (a few levels). Stated and tested tolerance: mean |diff| < 0.05
 levels, at most 0.5% of pixels differ, none by more than 8 levels. No contact renders the
 reference image exactly on both paths.
 

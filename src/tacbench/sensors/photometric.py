@@ -125,7 +125,8 @@ def taxim_background(folder: Path, shape: tuple[int, int]) -> np.ndarray:
     h, w = shape
     ry = _area_matrix(H, h)
     rx = _area_matrix(W, w)
-    out = np.einsum("yY,YXc,xX->yxc", ry, f0, rx)
+    rows = (ry @ f0.reshape(H, W * 3)).reshape(h, W, 3)
+    out = np.einsum("yXc,xX->yxc", rows, rx, optimize=True)
     return np.round(out).astype(np.float32)
 
 

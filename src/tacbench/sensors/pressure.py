@@ -22,12 +22,21 @@ from .spec import SensorSpec
 
 @lru_cache(maxsize=32)
 def _blur_matrix(n: int, sigma: float) -> np.ndarray:
-    """(n, n) Gaussian blur whose columns sum to 1 (conserves the total)."""
+    """(n, n) Gaussian blur with mirrored edges: symmetric, rows and columns sum to 1, so it
+    keeps a uniform load uniform and conserves the total."""
     if sigma <= 0:
         return np.eye(n)
-    i = np.arange(n)
-    k = np.exp(-0.5 * ((i[:, None] - i[None, :]) / sigma) ** 2)
-    return k / k.sum(axis=0, keepdims=True)
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    m = np.zeros((n, n))
+    for i in range(n):
+        for off, wgt in zip(range(-r, r + 1), k):
+            j = i + off
+            while j < 0 or j >= n:           # symmetric reflection: -1 -> 0, n -> n - 1
+                j = -1 - j if j < 0 else 2 * n - 1 - j
+            m[i, j] += wgt
+    return m
 
 
 def taxel_forces(spec: SensorSpec, depth: np.ndarray, normal_force: np.ndarray | None = None) -> np.ndarray:

@@ -78,7 +78,6 @@ def build_probe_scene(sensor: SensorSpec | str, probe: str = "sphere") -> ProbeS
         ax = [0.0, 0.0, 0.0]
         ax[i] = 1.0
         body.add_joint(name=f"probe_{axis}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax, damping=20.0)
-    geom = {"type": None, "size": None}
     if probe == "sphere":
         geom = dict(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.006, 0, 0])
         bottom = 0.006

@@ -223,7 +223,7 @@ register_sensor(SensorSpec(
     gel_sigma_mm=0.35, max_depth_mm=2.0, calibration="builtin", noise_std=2.0,
 ))
 # FlexiTac (3D-ViTac): 16 x 16 taxels at about 2 mm pitch on a thin flexible film;
-# k = 5000 N/m and Fmax = 10 N per taxel as in the public FlexiTac simulator.
+# k = 5000 N/m and Fmax = 10 N (DESIGN.md, from the public FlexiTac simulator), applied per taxel.
 register_sensor(SensorSpec(
     name="flexitac", kind="pressure",
     pad_size_mm=(32.0, 32.0), pad_margin_mm=(0.5, 0.5),

@@ -77,6 +77,8 @@ class PandaConfig:
         armature: reflected rotor inertia [kg m^2] on each arm joint.
         pad_friction: sliding, torsional and rolling friction of the pads.
         pad_solref, pad_solimp: MuJoCo contact softness of the pads (how far objects sink in).
+        pad_collider: add a plain box collider on each pad. False when a tactile sensor mounts
+            its own gel geom there (``tacbench.envs.touch``).
     """
 
     pad_size: tuple[float, float] = (0.020, 0.025)
@@ -86,8 +88,9 @@ class PandaConfig:
     joint_damping: float = 2.0
     armature: float = 0.1
     pad_friction: tuple[float, float, float] = (1.2, 0.02, 0.0001)
-    pad_solref: tuple[float, float] = (0.004, 1.0)
+    pad_solref: tuple[float, float] = (0.01, 1.0)
     pad_solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
+    pad_collider: bool = True
 
     def __post_init__(self) -> None:
         if len(self.pad_size) != 2 or min(self.pad_size) <= 0:
@@ -209,26 +212,28 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
         pad_centre = [0.0, 0.0, 0.006 + pad_l / 2]
         pad = finger.add_body(name=f"pad_{side}", pos=pad_centre, quat=quat.tolist())
         pad.gravcomp = 1.0
-        pg = pad.add_geom(
-            name=f"pad_{side}_geom",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[pad_w / 2, pad_l / 2, cfg.pad_thickness / 2],
-            pos=[0, 0, -cfg.pad_thickness / 2],
-            rgba=[0.15, 0.15, 0.15, 1],
-            friction=list(cfg.pad_friction),
-            condim=4,
-            priority=1,
-            solref=list(cfg.pad_solref),
-            solimp=list(cfg.pad_solimp),
-        )
-        pg.mass = 0.002
+        if cfg.pad_collider:
+            pg = pad.add_geom(
+                name=f"pad_{side}_geom",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[pad_w / 2, pad_l / 2, cfg.pad_thickness / 2],
+                pos=[0, 0, -cfg.pad_thickness / 2],
+                rgba=[0.15, 0.15, 0.15, 1],
+                friction=list(cfg.pad_friction),
+                condim=4,
+                priority=1,
+                solref=list(cfg.pad_solref),
+                solimp=list(cfg.pad_solimp),
+            )
+            pg.mass = 0.002
         pad.add_site(name=f"pad_{side}", size=[0.002, 0, 0], rgba=[1, 0, 0, 0.0])
         names_pad_sites.append(f"pad_{side}")
         names_pad_bodies.append(pad.name)
-        names_pad_geoms.append(pg.name)
+        names_pad_geoms.append(f"pad_{side}_geom")
 
     tcp_z = palm_bottom + 0.006 + pad_l / 2
     hand.add_site(name="tcp", pos=[0, 0, tcp_z], size=[0.004, 0, 0], rgba=[0, 1, 0, 0.0])
+    hand.add_site(name="fingertips", pos=[0, 0, palm_bottom + finger_len], size=[0.002, 0, 0], rgba=[0, 1, 0, 0.0])
 
     # One force-limited position actuator per finger, both given the same command: the squeeze
     # forces balance whatever the object's position (the real hand's mechanical coupling also
@@ -244,7 +249,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
             forcerange=[-cfg.grip_force, cfg.grip_force],
             forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
-        act.set_to_position(kp=3000.0, kv=30.0)
+        act.set_to_position(kp=20000.0, kv=100.0)
         actuators.append(act.name)
 
     # Exclude contacts between adjacent links (they overlap at the joints by construction).

@@ -141,6 +141,8 @@ class World:
         self.arm_lower = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 0].copy()
         self.arm_upper = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 1].copy()
         self.tcp_id = m.site(names.tcp_site).id
+        # Distance [m] from the TCP down to the fingertips along the hand's approach axis.
+        self.fingertip_offset = float(m.site("fingertips").pos[2] - m.site(names.tcp_site).pos[2])
         self.mocap_id = m.body("ee_target").mocapid[0]
         self.gripper_ids = np.array([m.actuator(a).id for a in names.gripper_actuators])
         self.camera_id = m.camera(WORKSPACE_CAMERA).id

@@ -48,7 +48,8 @@ class InsertionTask(Task):
         SOCKET_DEPTH: depth of the hole.
         SUCCESS_DEPTH: insertion depth that counts as inserted.
         GRASP_HALF_WIDTH: half the plug's width between the pads (finger opening at grasp).
-        PLUG_GRASP_Z: (low, high) distance from the TCP down to the plug tip along the hand z.
+        PLUG_PROTRUSION: (low, high) length [m] by which the plug tip sticks out beyond the
+            fingertips (the grasp point therefore follows the pad length of the sensor).
         INHAND_X: (low, high) plug offset along the pad width (hand x).
         INHAND_TILT: (low, high) plug tilt about the closing axis (hand y).
         SYMMETRY: equivalent plug yaws about the socket axis: 0 = any (round), 1 = keyed,
@@ -62,7 +63,7 @@ class InsertionTask(Task):
     SOCKET_DEPTH: ClassVar[float] = 0.02
     SUCCESS_DEPTH: ClassVar[float] = 0.01
     GRASP_HALF_WIDTH: ClassVar[float] = 0.006
-    PLUG_GRASP_Z: ClassVar[tuple[float, float]] = (0.034, 0.042)
+    PLUG_PROTRUSION: ClassVar[tuple[float, float]] = (0.017, 0.024)
     INHAND_X: ClassVar[tuple[float, float]] = (-0.002, 0.002)
     INHAND_TILT: ClassVar[tuple[float, float]] = (-0.17, 0.17)
     SYMMETRY: ClassVar[int] = 0
@@ -101,6 +102,7 @@ class InsertionTask(Task):
         self._socket_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._socket_body]
         self._phase, self._counter, self._search_t = 0, 0, 0.0
         self._best_depth = -np.inf
+        self._fingertip_offset = world.fingertip_offset
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
@@ -110,7 +112,7 @@ class InsertionTask(Task):
         d.mocap_pos[self._socket_mocap] = [sx, sy, self.SOCKET_TOP]
         d.mocap_quat[self._socket_mocap] = yaw_quat(syaw)
 
-        grasp_z = rng.uniform(*self.PLUG_GRASP_Z)
+        grasp_z = world.fingertip_offset + rng.uniform(*self.PLUG_PROTRUSION)
         inhand_x = rng.uniform(*self.INHAND_X)
         tilt = rng.uniform(*self.INHAND_TILT)
         off = rng.uniform(-self.START_OFFSET_XY, self.START_OFFSET_XY, size=2)
@@ -146,7 +148,7 @@ class InsertionTask(Task):
 
     def nominal_inhand(self) -> tuple[np.ndarray, np.ndarray]:
         """Plug tip pose in the hand frame for the centre of the in-hand randomisation."""
-        grasp_z = 0.5 * (self.PLUG_GRASP_Z[0] + self.PLUG_GRASP_Z[1])
+        grasp_z = self._fingertip_offset + 0.5 * (self.PLUG_PROTRUSION[0] + self.PLUG_PROTRUSION[1])
         return np.array([0.0, 0.0, grasp_z]), np.array([0.0, 1.0, 0.0, 0.0])
 
     def _nearest_insert_yaw(self, socket_yaw: float, current: float) -> float:

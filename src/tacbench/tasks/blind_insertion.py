@@ -36,7 +36,7 @@ class BlindInsertion(InsertionTask):
 
     **Expert** (phases align, approach, search, insert, hold): it knows the in-hand pose (to
     hold the peg upright) and only the noisy prior on the hole position. It lowers the peg until
-    it touches the plate, then traces an Archimedean spiral (2.5 mm pitch) around the prior while
+    it touches the plate, then traces an Archimedean spiral (2 mm pitch, 1.5 mm per step) around the prior while
     pressing lightly; when the tip drops into the chamfer (depth > 1 mm) it stops resisting
     laterally (its target follows the tip), so the chamfer centres the peg, and pushes it in.
 
@@ -51,10 +51,10 @@ class BlindInsertion(InsertionTask):
     HOLE_RADIUS = 0.0064
     CHAMFER = 0.003
     GRASP_HALF_WIDTH = PEG_RADIUS
-    PLUG_GRASP_Z = (0.036, 0.044)
     SOCKET_YAW = (0.0, 0.0)
     PRIOR_RADIUS = 0.008
-    SPIRAL_PITCH = 0.0025
+    SPIRAL_PITCH = 0.002
+    SPIRAL_SPEED = 0.0015  # arc length per control step [m]
     # True: the expert's prior is the centre of the socket's reset range instead of the noisy
     # privileged estimate (what a policy that cannot see the hole could assume).
     prior_from_range: bool = False
@@ -108,7 +108,7 @@ class BlindInsertion(InsertionTask):
                                (-(half + hole) / 2, 0, (half - hole) / 2, half),
                                (0, (half + hole) / 2, hole, (half - hole) / 2),
                                (0, -(half + hole) / 2, hole, (half - hole) / 2)):
-            body.add_geom(type=box, size=[sx, sy, h], pos=[px, py, -h], rgba=grey, friction=[0.5, 0.005, 0.0001])
+            body.add_geom(type=box, size=[sx, sy, h], pos=[px, py, -h], rgba=grey, friction=[0.3, 0.005, 0.0001])
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
@@ -147,10 +147,10 @@ class BlindInsertion(InsertionTask):
         elif phase == "search":
             self._search_t += 1.0
             # Spiral r = pitch * theta / (2 pi), advancing about 2.5 mm of arc per step.
-            theta = np.sqrt(2 * 2 * np.pi * 0.0025 * self._search_t / self.SPIRAL_PITCH)
+            theta = np.sqrt(2 * 2 * np.pi * self.SPIRAL_SPEED * self._search_t / self.SPIRAL_PITCH)
             r = self.SPIRAL_PITCH * theta / (2 * np.pi)
             goal = self._prior + np.array([r * np.cos(theta), r * np.sin(theta), -0.01])
-            act = goal_action(goal, speed=0.5, max_down=press / 2)
+            act = goal_action(goal, speed=0.5, max_down=0.002)  # about 10 N: little drag
             if depth > 0.001:
                 self._advance()
             elif r > self.PRIOR_RADIUS + 0.004:  # missed it: start again at the prior
@@ -159,8 +159,9 @@ class BlindInsertion(InsertionTask):
             # Admittance: move the target laterally along the contact force, which the
             # impedance controller shows as the hand lagging its target (the chamfer pushes the
             # peg towards the axis); press down.
+            # Past the chamfer the walls guide the peg: stop following (it would oscillate).
             lag = (tcp_pos - world.data.mocap_pos[world.mocap_id])[:2]
-            xy = tip_w[:2] + 3.0 * lag
+            xy = tip_w[:2] + (3.0 * lag if depth < self.CHAMFER else 0.0)
             act = goal_action(np.array([xy[0], xy[1], spos[2] - 0.016]), speed=0.4, max_down=press)
             self._counter = self._counter + 1 if depth < 0.0005 else 0
             if depth >= self.SUCCESS_DEPTH + 0.002:

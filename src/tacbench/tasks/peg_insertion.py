@@ -17,7 +17,7 @@ class PegInsertion(InsertionTask):
     clearance, 20 mm deep, mouth 30 mm above the table) is fixed on the table.
 
     **Randomizations** (episode seed): socket x in [0.48, 0.58] m, y in [-0.10, 0.10] m, yaw in
-    [-pi/4, pi/4]; in-hand pose as in TacSL: tip 36-44 mm below the TCP along the fingers,
+    [-pi/4, pi/4]; in-hand pose as in TacSL: tip 17-24 mm beyond the fingertips,
     +-2 mm along the pad width, tilt +-0.17 rad (about 10 deg) about the closing axis; start of the
     peg tip +-20 mm beside and 40-70 mm above the socket mouth; hand yaw +-0.3 rad.
 
@@ -42,7 +42,6 @@ class PegInsertion(InsertionTask):
     PEG_LENGTH = 0.050
     HOLE_RADIUS = 0.0064
     GRASP_HALF_WIDTH = PEG_RADIUS
-    PLUG_GRASP_Z = (0.036, 0.044)
 
     def build_plug(self, body: mujoco.MjsBody) -> None:
         g = body.add_geom(

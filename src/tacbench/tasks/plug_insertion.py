@@ -19,7 +19,7 @@ class PlugInsertion(InsertionTask):
     symmetric), and both prongs must line up at once.
 
     **Randomizations** (episode seed): socket x in [0.48, 0.58] m, y in [-0.10, 0.10] m, yaw in
-    [-pi/4, pi/4]; in-hand pose: prong tips 30-36 mm below the TCP, +-2 mm along the pad width,
+    [-pi/4, pi/4]; in-hand pose: prong tips 17-22 mm beyond the fingertips, +-2 mm along the pad width,
     tilt +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the socket.
 
     **Success**: prong tips at least 8 mm inside the slots (plug centre within 3 mm of the
@@ -40,7 +40,7 @@ class PlugInsertion(InsertionTask):
     SOCKET_DEPTH = 0.016
     SUCCESS_DEPTH = 0.008
     GRASP_HALF_WIDTH = BODY[1] / 2
-    PLUG_GRASP_Z = (0.030, 0.036)
+    PLUG_PROTRUSION = (0.017, 0.022)
     SYMMETRY = 2
 
     def build_plug(self, body: mujoco.MjsBody) -> None:

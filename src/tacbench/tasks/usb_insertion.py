@@ -18,7 +18,7 @@ class UsbInsertion(InsertionTask):
     15 mm deep, with a 3.3 x 1.2 mm notch for the key, so the plug enters only one way round.
 
     **Randomizations** (episode seed): port x in [0.48, 0.58] m, y in [-0.10, 0.10] m, yaw in
-    [-pi/4, pi/4]; in-hand pose: tip 40-46 mm below the TCP, +-2 mm along the pad width, tilt
+    [-pi/4, pi/4]; in-hand pose: tip 16-21 mm beyond the fingertips, +-2 mm along the pad width, tilt
     +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the mouth.
 
     **Success**: tip at least 8 mm inside the port and within 3 mm of its axis, held for 0.5 s.
@@ -38,7 +38,7 @@ class UsbInsertion(InsertionTask):
     SOCKET_DEPTH = 0.015
     SUCCESS_DEPTH = 0.008
     GRASP_HALF_WIDTH = HOUSING[1] / 2
-    PLUG_GRASP_Z = (0.040, 0.046)
+    PLUG_PROTRUSION = (0.016, 0.021)
     SYMMETRY = 1
 
     def build_plug(self, body: mujoco.MjsBody) -> None:
