@@ -12,6 +12,11 @@ _EXTRAS: dict[str, tuple[str, str]] = {
     "imageio_ffmpeg": ("viz", "imageio-ffmpeg"),
     "tqdm": ("viz", "tqdm"),
     "taxim": ("taxim", "taxim"),
+    "zarr": ("data", "'zarr>=3.1,<3.2'"),
+    "ray": ("ray", "'ray>=2.60,<2.62'"),
+    "pyarrow": ("lerobot", "pyarrow pandas"),
+    "pyarrow.parquet": ("lerobot", "pyarrow"),
+    "pandas": ("lerobot", "pandas"),
 }
 
 

@@ -32,6 +32,17 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0 if result["success"] else 1
 
 
+def _cmd_tactile(args: argparse.Namespace) -> int:
+    from tacbench.sensors.probe import render_probe_strip
+
+    out = args.out or f"tactile_{args.sensor}_{args.probe}.png"
+    depths = tuple(float(d) for d in args.depths.split(","))
+    strip = render_probe_strip(args.sensor, args.probe, depths, out, shear_mm=args.shear)
+    print(f"wrote {out} ({strip.shape[1]}x{strip.shape[0]} px): {args.probe} at {depths} mm, "
+          f"then dragged {args.shear} mm along +x")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tacbench", description="Tac-Bench: visuotactile robot learning on MuJoCo.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -47,6 +58,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="maximum control steps")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_demo)
+
+    from tacbench.sensors.probe import PROBES
+
+    p = sub.add_parser("tactile", help="press a probe into a sensor pad and write a PNG strip of its images")
+    p.add_argument("--sensor", default="gelsight_r15", help="tactile sensor (see `tacbench list`)")
+    p.add_argument("--probe", default="sphere", choices=PROBES, help="probe shape")
+    p.add_argument("--depths", default="0.25,0.5,1.0,1.5", help="comma-separated press depths [mm]")
+    p.add_argument("--shear", type=float, default=0.4, help="final lateral drag along pad +x [mm]")
+    p.add_argument("--out", default=None, help="PNG file (default: tactile_<sensor>_<probe>.png)")
+    p.set_defaults(func=_cmd_tactile)
+
+    from tacbench.cli.data_cmds import add_parsers
+
+    add_parsers(sub)
     return parser
 
 
