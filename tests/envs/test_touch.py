@@ -16,7 +16,8 @@ def quiet_mini():
     """A noise-free GelSight Mini registered under its own name."""
     spec = dataclasses.replace(sensors.get_sensor("gelsight_mini"), name="gelsight_mini_quiet", noise_std=0.0)
     sensors.register_sensor(spec, overwrite=True)
-    return spec
+    yield spec
+    sensors.SENSORS.pop(spec.name)  # leave the registry as it was
 
 
 def test_no_contact_gives_the_reference_image(quiet_mini):
