@@ -10,15 +10,19 @@ INSERTION = ["peg_insertion", "usb_insertion", "plug_insertion", "blind_insertio
 
 
 def run_expert(env, seed, track_penetration=False):
+    """Returns the last info, the rewards, and the deepest interpenetration [m] of (rigid-rigid
+    contacts, contacts with the compliant finger pads)."""
     env.reset(seed=seed)
-    rewards, deepest, info = [], 0.0, {}
+    rewards, deepest, info = [], [0.0, 0.0], {}
+    pads = [env.world.model.geom(g).id for g in env.world.names.pad_geoms]
     for _ in range(env.max_episode_steps):
         _, r, term, trunc, info = env.step(env.expert_action())
         rewards.append(r)
         if track_penetration:
-            d = env.world.data
-            if d.ncon:
-                deepest = max(deepest, float(-d.contact.dist[: d.ncon].min()))
+            c = env.world.data.contact
+            for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
+                k = int(g1 in pads or g2 in pads)
+                deepest[k] = max(deepest[k], float(-dist))
         if term or trunc or info["sim_unstable"]:
             break
     return info, np.array(rewards), deepest
@@ -38,9 +42,10 @@ def test_expert_inserts_and_reward_rises(task):
     # Blind insertion's search spirals around a wrong prior, so the distance to the true hole
     # (and the reward) rises and falls until the hole is found; the other experts go straight.
     assert spearman_with_time(rewards) > (0.5 if task == "blind_insertion" else 0.8)
-    # No tunnelling or exploding contacts: interpenetration stays below 1 mm (the gel pads are
-    # the softest contact and sink in about 0.7 mm at the 20 N grip).
-    assert deepest < 1e-3
+    # No tunnelling or exploding contacts: rigid parts interpenetrate by less than 0.5 mm; the
+    # compliant pads (about 0.7 mm at the 20 N grip) by less than 3 mm, the gel's depth limit.
+    assert deepest[0] < 5e-4
+    assert deepest[1] < 3e-3
 
 
 @pytest.mark.parametrize("task", INSERTION)

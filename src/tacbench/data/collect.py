@@ -200,6 +200,9 @@ class _Event:
     driver_commits: bool = False
 
 
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 class _ProcessPool:
     """``n`` worker processes (spawned), each running one attempt at a time."""
 
@@ -213,7 +216,16 @@ class _ProcessPool:
     def _start(self) -> dict[str, Any]:
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(target=_process_worker, args=(child, self._spec, self._root), daemon=True)
-        proc.start()
+        # One BLAS thread per worker unless the user chose otherwise: W workers already fill the
+        # cores, and the tactile renderer's small matrix products slow down 2-3x when OpenBLAS
+        # threads oversubscribe them (benchmarks/RESULTS.md, bench_touch).
+        added = [k for k in _THREAD_VARS if k not in os.environ]
+        os.environ.update({k: "1" for k in added})
+        try:
+            proc.start()
+        finally:
+            for k in added:
+                os.environ.pop(k, None)
         child.close()
         return {"proc": proc, "conn": parent, "job": None, "t0": 0.0}
 
