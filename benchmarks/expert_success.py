@@ -2,7 +2,9 @@
 
     python benchmarks/expert_success.py --episodes 50 [--tasks a,b] [--sensors x,y]
 
-Prints a Markdown table (success-at-end, success-ever, mean episode length in control steps).
+Episodes end once success has held for the task's hold time (``terminate_on_success``), as in
+demonstration collection. Prints a Markdown table: held successes, episodes that became unstable,
+mean steps to success (successful episodes).
 """
 
 from __future__ import annotations
@@ -20,12 +22,12 @@ def main() -> None:
     parser.add_argument("--tasks", default=",".join(tacbench.list_tasks()))
     parser.add_argument("--sensors", default=",".join(tacbench.list_sensors()))
     args = parser.parse_args()
-    print("| task | sensor | success (end) | success (ever) | mean steps |")
+    print("| task | sensor | success (held 0.5 s) | sim unstable | mean steps to success |")
     print("|---|---|---|---|---|")
     for task in args.tasks.split(","):
         for sensor in args.sensors.split(","):
-            env = tacbench.make(task, sensor=sensor, observe_rgb=False)
-            end = ever = 0
+            env = tacbench.make(task, sensor=sensor, observe_rgb=False, terminate_on_success=True)
+            wins = unstable = 0
             steps = []
             for seed in range(args.episodes):
                 env.reset(seed=seed)
@@ -33,11 +35,13 @@ def main() -> None:
                     _, _, term, trunc, info = env.step(env.expert_action())
                     if term or trunc or info["sim_unstable"]:
                         break
-                end += info["success"]
-                ever += info["success_ever"]
-                steps.append(t + 1)
+                wins += info["success"]
+                unstable += info["sim_unstable"]
+                if info["success"]:
+                    steps.append(t + 1)
             n = args.episodes
-            print(f"| `{task}` | `{sensor}` | {end}/{n} | {ever}/{n} | {np.mean(steps):.0f} |", flush=True)
+            mean = f"{np.mean(steps):.0f}" if steps else "-"
+            print(f"| `{task}` | `{sensor}` | {wins}/{n} | {unstable}/{n} | {mean} |", flush=True)
             env.close()
 
 
