@@ -7,12 +7,12 @@ from types import ModuleType
 
 # module name -> (pip extra, pip requirement)
 _EXTRAS: dict[str, tuple[str, str]] = {
-    "torch": ("torch", "torch==2.13.0"),
+    "torch": ("torch", "'torch>=2.4,<2.14'"),
     "imageio": ("viz", "imageio imageio-ffmpeg"),
     "imageio_ffmpeg": ("viz", "imageio-ffmpeg"),
     "tqdm": ("viz", "tqdm"),
     "taxim": ("taxim", "taxim"),
-    "zarr": ("data", "'zarr>=3.1,<3.2'"),
+    "zarr": ("data", "'zarr>=3.1,<3.2' (needs Python >= 3.11)"),
     "ray": ("ray", "'ray>=2.60,<2.62'"),
     "pyarrow": ("lerobot", "pyarrow pandas"),
     "pyarrow.parquet": ("lerobot", "pyarrow"),

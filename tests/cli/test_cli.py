@@ -24,3 +24,8 @@ def test_demo_writes_video(tmp_path, capsys):
 def test_demo_unknown_task(capsys):
     assert main(["demo", "--task", "nope"]) == 2
     assert "valid tasks" in capsys.readouterr().err
+
+
+def test_demo_rejects_bad_steps(capsys):
+    assert main(["demo", "--steps", "0", "--no-progress"]) == 2
+    assert "max_steps" in capsys.readouterr().err

@@ -63,3 +63,29 @@ def test_unstable_simulation_is_reported_not_crashed():
     assert info["sim_unstable"] is True
     assert truncated is True
     assert all(np.all(np.isfinite(v)) for v in obs.values())
+
+
+def test_instability_is_sticky_and_never_a_success():
+    env = tacbench.make("stack_cube", observe_rgb=False)
+    env.reset(seed=0)
+    env._held = 100  # as if success had been holding
+    env.world.data.qvel[:] = 1e12
+    _, _, _, truncated, info = env.step(np.zeros(7))
+    assert info["sim_unstable"] and truncated and not info["success"]
+    _, _, _, truncated, info = env.step(np.zeros(7))  # MuJoCo reset the state; still over
+    assert info["sim_unstable"] and truncated
+    env.reset(seed=0)
+    assert not env.step(np.zeros(7))[4]["sim_unstable"]
+
+
+def test_expert_action_is_idempotent_within_a_step():
+    a, b = (tacbench.make("stack_cube", observe_rgb=False) for _ in range(2))
+    a.reset(seed=3)
+    b.reset(seed=3)
+    for _ in range(60):
+        act = a.expert_action()
+        for _ in range(3):
+            np.testing.assert_array_equal(a.expert_action(), act)
+        np.testing.assert_array_equal(b.expert_action(), act)
+        a.step(act)
+        b.step(act)

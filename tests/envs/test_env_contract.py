@@ -13,8 +13,9 @@ SENSORS = tacbench.list_sensors()
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_check_env(task):
-    env = tacbench.make(task)
+@pytest.mark.parametrize("sensor", SENSORS)
+def test_check_env(task, sensor):
+    env = tacbench.make(task, sensor=sensor)
     check_env(env, skip_render_check=False)
     env.close()
 

@@ -92,3 +92,27 @@ def test_tactile_raw_empty_without_touch():
     env = tacbench.make("stack_cube", observe_rgb=False)
     env.reset(seed=0)
     assert env.tactile_raw() == {}
+
+
+@pytest.mark.parametrize("task", ["usb_insertion", "plug_insertion", "peg_insertion"])
+def test_tactile_depth_matches_contact_penetration(task):
+    """Boxes read too deep in MuJoCo's SDF depth near their edges; the reader clips each pad's
+    map to the deepest contact, so the peak indentation equals MuJoCo's penetration."""
+    env = tacbench.make(task, sensor="flexitac", observe_rgb=False)
+    env.reset(seed=101)
+    env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    d = env.world.data
+    pads = {env.world.model.geom(g).id for g in env.world.names.pad_geoms}
+    pen = [max([-d.contact.dist[i] for i in range(d.ncon) if {d.contact.geom1[i], d.contact.geom2[i]} & {p}] or [0])
+           for p in [env.world.model.geom(g).id for g in env.world.names.pad_geoms]]
+    raw = env.tactile_raw()
+    assert len(pads) == 2 and min(pen) > 1e-4
+    np.testing.assert_allclose(raw["depth"].reshape(2, -1).max(axis=1), pen, rtol=0.05)
+
+
+def test_flexitac_raw_counts_exposed():
+    env = tacbench.make("peg_insertion", sensor="flexitac", observe_rgb=False)
+    obs, _ = env.reset(seed=0)
+    counts = env.tactile_raw()["counts"]
+    assert counts.dtype == np.uint8 and counts.shape == (2, 16, 16)
+    np.testing.assert_array_equal(counts[0], np.rint(obs["tactile_left"] * 255).astype(np.uint8))

@@ -22,11 +22,15 @@ def test_winkler_taxel_force_and_saturation():
     np.testing.assert_allclose(f, FLEX.stiffness_n_per_m * 0.4e-3)       # 2 N per taxel
     norm, _ = render_pressure(FLEX, depth)
     np.testing.assert_allclose(pressure_to_force(FLEX, norm), 2.0, rtol=1e-5)
-    deep = np.full((1,) + FLEX.depth_shape, 1.9e-3)                       # 9.5 N -> below Fmax
-    sat = np.full((1,) + FLEX.depth_shape, 5e-3)                          # clipped, saturates
+    deep = np.full((1,) + FLEX.depth_shape, 0.9e-3)                       # 4.5 N -> below Fmax
     assert render_pressure(FLEX, deep)[0].max() < 1.0
-    assert render_pressure(FLEX, sat)[0].min() == pytest.approx(1.0)
-    assert render_pressure(FLEX, sat)[1].min() == 255
+    # The film is 1 mm thick, so the depth clip alone keeps a taxel below Fmax (5 N); a large
+    # contact force spread over the patch saturates it.
+    clipped = np.full((1,) + FLEX.depth_shape, 5e-3)
+    np.testing.assert_allclose(taxel_forces(FLEX, clipped), FLEX.stiffness_n_per_m * FLEX.max_depth_mm * 1e-3)
+    sat = render_pressure(FLEX, deep, normal_force=np.array([1e4]))
+    assert sat[0].min() == pytest.approx(1.0)
+    assert sat[1].min() == 255
 
 
 def test_block_average_and_crosstalk_conserve_the_total():

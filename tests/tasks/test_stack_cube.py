@@ -40,7 +40,7 @@ def test_success_needs_hold_time():
         if info["success"] and first_held is None:
             first_held = t
             break
-    assert first_now is not None and first_held - first_now == 9  # 0.5 s at 20 Hz = 10 steps
+    assert first_now is not None and first_held - first_now == 10  # t0 ... t0 + 0.5 s at 20 Hz
 
 
 def test_reset_distribution_within_documented_ranges():

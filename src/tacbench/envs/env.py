@@ -96,7 +96,8 @@ class TacBenchEnv(gym.Env):
         self.task.bind(self.world)
         self.metadata = {**self.metadata, "render_fps": sim_cfg.control_hz}
         self.max_episode_steps = self.cfg.max_episode_steps or self.task.max_episode_steps
-        self._hold_steps = max(1, int(np.ceil(self.task.success_hold_s * sim_cfg.control_hz - 1e-9)))
+        # Samples spanning the hold time: 0.5 s at 20 Hz is 11 consecutive samples (t0 ... t0 + 0.5 s).
+        self._hold_steps = int(np.floor(self.task.success_hold_s * sim_cfg.control_hz + 1e-9)) + 1
 
         spaces: dict[str, gym.Space] = {}
         if self.cfg.observe_rgb:
@@ -109,6 +110,8 @@ class TacBenchEnv(gym.Env):
         self._elapsed = 0
         self._held = 0
         self._success_ever = False
+        self._unstable = False
+        self._expert_cache: tuple[int, np.ndarray] | None = None
         self._last_obs: dict[str, np.ndarray] | None = None
 
     # --- gymnasium API ----------------------------------------------------------------------
@@ -120,6 +123,8 @@ class TacBenchEnv(gym.Env):
         self._elapsed = 0
         self._held = 0
         self._success_ever = False
+        self._unstable = False
+        self._expert_cache = None
         obs = self._observe()
         metrics = self.task.evaluate(self.world)
         return obs, self._info(metrics, success_now=bool(metrics["success"]), unstable=False)
@@ -130,10 +135,13 @@ class TacBenchEnv(gym.Env):
             raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
-        self.world.apply_action(np.clip(action, -1.0, 1.0))
-        stable = self.world.step()
+        if not self._unstable:
+            self.world.apply_action(np.clip(action, -1.0, 1.0))
+            self._unstable = not self.world.step()
         self._elapsed += 1
-        if not stable:
+        if self._unstable:
+            # Stays unstable until reset(): MuJoCo has reset the state, the episode is over.
+            self._held = 0
             obs = self._last_obs if self._last_obs is not None else self._observe()
             return obs, 0.0, False, True, self._info({"success": False}, success_now=False, unstable=True)
         obs = self._observe()
@@ -156,8 +164,14 @@ class TacBenchEnv(gym.Env):
 
     # --- extras -----------------------------------------------------------------------------
     def expert_action(self) -> np.ndarray:
-        """The task's privileged expert action for the current state, (7,) float32."""
-        return np.clip(self.task.expert_action(self.world), -1.0, 1.0).astype(np.float32)
+        """The task's privileged expert action for the current state, (7,) float32.
+
+        Experts keep phase state; the action is computed once per step, so calling this several
+        times between two steps (e.g. to label and to act) returns the same action."""
+        if self._expert_cache is None or self._expert_cache[0] != self._elapsed:
+            action = np.clip(self.task.expert_action(self.world), -1.0, 1.0).astype(np.float32)
+            self._expert_cache = (self._elapsed, action)
+        return self._expert_cache[1].copy()
 
     def tactile_raw(self) -> dict[str, np.ndarray]:
         """Raw touch behind the last tactile observation: ``depth`` (2, H, W) [m] and ``shear``
@@ -175,6 +189,7 @@ class TacBenchEnv(gym.Env):
             "elapsed": self._elapsed,
             "held": self._held,
             "success_ever": self._success_ever,
+            "unstable": self._unstable,
             "rng": copy.deepcopy(self.np_random.bit_generator.state),
         }
 
@@ -185,8 +200,10 @@ class TacBenchEnv(gym.Env):
         self._elapsed = int(state["elapsed"])
         self._held = int(state["held"])
         self._success_ever = bool(state["success_ever"])
+        self._unstable = bool(state["unstable"])
         self.np_random.bit_generator.state = copy.deepcopy(state["rng"])
         self._last_obs = None
+        self._expert_cache = None
 
     # --- internals --------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:

@@ -79,13 +79,18 @@ class Touch:
             return {}
         reading = self._reader.read(model, data)
         shear = self._shear.update(reading)
-        images = sensors.render_tactile(self.sensor, reading.depth, shear, rng, reading.normal_force)
         self._last = {"depth": reading.depth, "shear": shear, "normal_force": reading.normal_force}
+        if self.sensor.kind == "pressure":
+            images, self._last["counts"] = sensors.render_pressure(self.sensor, reading.depth, rng, reading.normal_force)
+        else:
+            images = sensors.render_tactile(self.sensor, reading.depth, shear, rng, reading.normal_force)
         return {f"tactile_{side}": images[i] for i, side in enumerate(SIDES)}
 
     def raw(self) -> dict[str, np.ndarray]:
         """Raw signals of the last observation: ``depth`` (2, H, W) [m], ``shear`` (2, H, W, 2) [m]
-        in each pad's frame, ``normal_force`` (2,) [N]; left pad first. Empty without touch."""
+        in each pad's frame, ``normal_force`` (2,) [N], and for pressure sensors ``counts``
+        (2, rows, cols) uint8 raw readings; left pad first. Empty without touch, and after
+        ``set_state`` until the next observation."""
         return {} if self._last is None else {k: v.copy() for k, v in self._last.items()}
 
     def spaces(self) -> dict[str, Any]:
@@ -104,3 +109,4 @@ class Touch:
     def set_state(self, state: dict[str, Any]) -> None:
         if self._shear is not None:
             self._shear.set_state(state)
+        self._last = None

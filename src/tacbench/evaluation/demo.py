@@ -31,6 +31,10 @@ class DemoConfig:
     stop_on_success: bool = True
     progress: bool = True
 
+    def __post_init__(self) -> None:
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"DemoConfig.max_steps must be at least 1, got {self.max_steps}")
+
 
 def run(cfg: DemoConfig) -> dict[str, Any]:
     """Roll out the expert, write the video, return the outcome."""

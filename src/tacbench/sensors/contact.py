@@ -27,8 +27,10 @@ normal: both agree in the middle of a contact and near flat faces, but the SDF d
 within about one depth of an object's edge or rim. It is evaluated only for geoms in an active
 contact with a geom of the pad's body. Measured: sphere and capsule exact (5e-8 m, float32
 vertices), cylinder exact except near caps (SDF effect), ellipsoid within 1%; **box depth is
-wrong**: 3% too deep in the middle of a face, up to 37% too deep near its edges, and a ring one
-taxel wide outside the face reads about 60% of the penetration. Meshes read zero unless built
+wrong**: 3% too deep in the middle of a face, up to 37% too deep near its edges (2.4x for a box
+gripped by a pad in a task), and a ring one taxel wide outside the face reads about 60% of the
+penetration. :meth:`TouchReader.collect` therefore clips every pad's depth map to the deepest
+contact penetration on that pad's gel, which bounds the error but leaves the edge ring. Meshes read zero unless built
 with ``needsdf`` (see :func:`enable_mesh_touch`); ``sdf`` geoms and heightfields raise a
 FatalError (check with :func:`touch_warnings`). The two speed blocks are unsigned slip speeds,
 not shear: shear is computed by :class:`tacbench.sensors.shear.ShearTracker`.
@@ -274,6 +276,9 @@ class TouchReader:
                         deepest[k] = -dist[i]
                         body[k] = model.geom_bodyid[other]
                         friction[k] = data.contact.friction[i][0]
+        # The SDF depth overestimates near edges (up to 2.4x for a gripped box, measured in the
+        # insertion tasks); no taxel can be indented deeper than the deepest contact on the gel.
+        np.minimum(depth, deepest[:, None, None], out=depth)
         for k in range(p):
             if body[k] >= 0:
                 sid = self._site[k]

@@ -1,7 +1,7 @@
 """Gradient-to-RGB tables and background images for the optical (GelSight) renderer.
 
 A table is ``lut[iy, ix] -> (dR, dG, dB)``: the change of intensity (8-bit levels, float32) of
-a pixel whose gel surface has gradient ``(gx, gy) = (iy - c, ix - c) * step`` relative to a flat
+a pixel whose gel surface has gradient ``(gx, gy) = (ix - c, iy - c) * step`` relative to a flat
 gel, with ``c = (G - 1) / 2`` and the flat entry ``lut[c, c]`` exactly zero, so an untouched pad
 renders as its background exactly. Gradients are of the gel surface height towards the camera
 (pad -z), per pad axis (x = columns, y = rows), dimensionless.

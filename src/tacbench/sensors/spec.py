@@ -112,6 +112,8 @@ class SensorSpec:
             raise bad("gel_thickness_mm", f"must be positive, got {self.gel_thickness_mm}")
         if self.max_depth_mm <= 0:
             raise bad("max_depth_mm", f"must be positive, got {self.max_depth_mm}")
+        if self.max_depth_mm > self.gel_thickness_mm:
+            raise bad("max_depth_mm", f"{self.max_depth_mm} exceeds the gel thickness {self.gel_thickness_mm}")
         if any((not isinstance(n, int)) or n < 2 for n in self.depth_shape):
             raise bad("depth_shape", f"must be integers >= 2, got {self.depth_shape}")
         if any((not isinstance(n, int)) or n < 0 for n in self.marker_grid):
@@ -228,7 +230,7 @@ register_sensor(SensorSpec(
     name="flexitac", kind="pressure",
     pad_size_mm=(32.0, 32.0), pad_margin_mm=(0.5, 0.5),
     gel_thickness_mm=1.0, image_shape=(16, 16), depth_shape=(64, 64),
-    max_depth_mm=2.0, noise_std=0.01, stiffness_n_per_m=5000.0, saturation_n=10.0,
+    max_depth_mm=1.0, noise_std=0.01, stiffness_n_per_m=5000.0, saturation_n=10.0,
     crosstalk_sigma_taxels=0.5, baseline=0.02,
 ))
 # No touch: no pad is added and the observation is empty.

@@ -8,15 +8,15 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.tasks._insertion import PHASES, InsertionTask
 from tacbench.tasks.base import pose_action, yaw_quat
+from tacbench.tasks.peg_insertion import PegInsertion
 from tacbench.tasks.registry import register_task
 
 SEARCH_PHASES = ("align", "approach", "search", "insert", "hold")
 
 
 @register_task
-class BlindInsertion(InsertionTask):
+class BlindInsertion(PegInsertion):
     """Locate the socket by contact and insert the peg, with no informative camera image.
 
     **Task**: the peg of :class:`~tacbench.tasks.peg_insertion.PegInsertion` (diameter 12.0 mm)
@@ -46,11 +46,7 @@ class BlindInsertion(InsertionTask):
 
     name = "blind_insertion"
     max_episode_steps = 250
-    PEG_RADIUS = 0.006
-    PEG_LENGTH = 0.050
-    HOLE_RADIUS = 0.0064
     CHAMFER = 0.003
-    GRASP_HALF_WIDTH = PEG_RADIUS
     SOCKET_YAW = (0.0, 0.0)
     PRIOR_RADIUS = 0.008
     SPIRAL_PITCH = 0.002
@@ -66,13 +62,6 @@ class BlindInsertion(InsertionTask):
         spec.visual.headlight.ambient = [0.03, 0.03, 0.03]
         spec.visual.headlight.diffuse = [0.0, 0.0, 0.0]
         spec.visual.headlight.specular = [0.0, 0.0, 0.0]
-
-    def build_plug(self, body: mujoco.MjsBody) -> None:
-        g = body.add_geom(
-            name="peg_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[self.PEG_RADIUS, self.PEG_LENGTH / 2, 0],
-            pos=[0, 0, self.PEG_LENGTH / 2], rgba=[0.85, 0.6, 0.15, 1], friction=[0.8, 0.01, 0.0001], condim=4,
-        )
-        g.mass = 0.03
 
     def build_socket(self, spec: mujoco.MjSpec, body: mujoco.MjsBody) -> None:
         grey = [0.45, 0.45, 0.47, 1]
@@ -189,5 +178,3 @@ class BlindInsertion(InsertionTask):
         super().set_state(state)
         self._prior = np.array(state["prior"], dtype=float)
 
-
-del PHASES
