@@ -18,9 +18,6 @@ from tacbench.sim import World
 from tacbench.sim.controller import quat_conj, quat_mul, rotvec_to_quat
 from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, pose_action, quat_yaw, yaw_quat
 
-PHASES = ("align", "approach", "insert", "search", "hold")
-
-
 def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(-1))
@@ -59,6 +56,7 @@ class InsertionTask(Task):
     """
 
     max_episode_steps = 150
+    EXPERT_PHASES = ("align", "approach", "insert", "search", "hold")
     SOCKET_TOP: ClassVar[float] = 0.03
     SOCKET_DEPTH: ClassVar[float] = 0.02
     SUCCESS_DEPTH: ClassVar[float] = 0.01
@@ -100,8 +98,7 @@ class InsertionTask(Task):
         self._socket_mocap = m.body("socket").mocapid[0]
         self._plug_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._plug_body]
         self._socket_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._socket_body]
-        self._phase, self._counter, self._search_t = 0, 0, 0.0
-        self._best_depth = -np.inf
+        self.reset_expert()
         self._fingertip_offset = world.fingertip_offset
 
     # --- episode ----------------------------------------------------------------------------
@@ -142,8 +139,7 @@ class InsertionTask(Task):
         for _ in range(self.SETTLE_STEPS):
             world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
             world.step()
-        self._phase, self._counter, self._search_t = 0, 0, 0.0
-        self._best_depth = -np.inf
+        self.reset_expert()
         self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
 
     def nominal_inhand(self) -> tuple[np.ndarray, np.ndarray]:
@@ -234,7 +230,7 @@ class InsertionTask(Task):
     def expert_action(self, world: World) -> np.ndarray:
         spos, _ = self._socket_pose(world)
         tip = self._tip_in_socket(world, expert=True)
-        phase = PHASES[self._phase]
+        phase = self.expert_phase
 
         def towards(tip_goal, speed=1.0):
             pos, quat = self._hand_goal(world, tip_goal)
@@ -272,30 +268,25 @@ class InsertionTask(Task):
             else:
                 self._counter += 1
             if depth >= self.SUCCESS_DEPTH + 0.002:
-                self._phase = PHASES.index("hold")
+                self._goto("hold")
             elif phase == "insert" and self._counter > 8:
-                self._phase = PHASES.index("search")
-                self._counter = 0
+                self._goto("search")
         else:  # hold in place
             act = pose_action(world, world.data.mocap_pos[world.mocap_id].copy(),
                               world.data.mocap_quat[world.mocap_id].copy(), close=True)
         return act
 
-    def _advance(self) -> None:
-        self._phase = min(self._phase + 1, len(PHASES) - 1)
-        self._counter = 0
-
-    @property
-    def expert_phase(self) -> str:
-        return PHASES[self._phase]
+    def reset_expert(self) -> None:
+        super().reset_expert()
+        self._search_t = 0.0
+        self._best_depth = -np.inf
 
     def get_state(self) -> dict[str, Any]:
-        return {"phase": self._phase, "counter": self._counter, "search_t": self._search_t,
-                "best_depth": self._best_depth, "inhand": dict(self._inhand)}
+        return {**super().get_state(), "search_t": self._search_t, "best_depth": self._best_depth,
+                "inhand": dict(self._inhand)}
 
     def set_state(self, state: dict[str, Any]) -> None:
-        self._phase = int(state["phase"])
-        self._counter = int(state["counter"])
+        super().set_state(state)
         self._search_t = float(state["search_t"])
         self._best_depth = float(state["best_depth"])
         self._inhand = dict(state["inhand"])

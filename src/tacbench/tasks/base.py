@@ -32,6 +32,10 @@ class Task:
     name: ClassVar[str] = ""
     max_episode_steps: ClassVar[int] = 200
     success_hold_s: ClassVar[float] = 0.5
+    # Named phases of the privileged expert, in order (see expert_phase, _advance, _goto).
+    EXPERT_PHASES: ClassVar[tuple[str, ...]] = ()
+    _phase: int = 0
+    _counter: int = 0  # steps spent in the current phase, for phases that wait or time out
 
     # --- scene ------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:
@@ -58,13 +62,35 @@ class Task:
         """The privileged expert's (7,) action for the current state."""
         raise NotImplementedError
 
+    # --- expert phases ----------------------------------------------------------------------
+    @property
+    def expert_phase(self) -> str:
+        """Name of the expert's current phase ('' for a task without phases)."""
+        return self.EXPERT_PHASES[self._phase] if self.EXPERT_PHASES else ""
+
+    def reset_expert(self) -> None:
+        self._phase, self._counter = 0, 0
+
+    def _advance(self) -> None:
+        """Go on to the next phase (the last one is kept)."""
+        self._phase = min(self._phase + 1, len(self.EXPERT_PHASES) - 1)
+        self._counter = 0
+
+    def _goto(self, phase: str) -> None:
+        self._phase = self.EXPERT_PHASES.index(phase)
+        self._counter = 0
+
     # --- internal state (expert phase and the like); must round-trip exactly ----------------
     def get_state(self) -> dict[str, Any]:
-        return {}
+        return {"phase": self._phase, "counter": self._counter} if self.EXPERT_PHASES else {}
 
     def set_state(self, state: dict[str, Any]) -> None:
-        if state:
-            raise ValueError(f"task {self.name!r} has no internal state, got keys {sorted(state)}")
+        if not self.EXPERT_PHASES:
+            if state:
+                raise ValueError(f"task {self.name!r} has no internal state, got keys {sorted(state)}")
+            return
+        self._phase = int(state["phase"])
+        self._counter = int(state["counter"])
 
 
 # -------------------------------------------------------------------------------------------

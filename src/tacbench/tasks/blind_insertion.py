@@ -12,9 +12,6 @@ from tacbench.tasks.base import pose_action, yaw_quat
 from tacbench.tasks.peg_insertion import PegInsertion
 from tacbench.tasks.registry import register_task
 
-SEARCH_PHASES = ("align", "approach", "search", "insert", "hold")
-
-
 @register_task
 class BlindInsertion(PegInsertion):
     """Locate the socket by contact and insert the peg, with no informative camera image.
@@ -45,6 +42,7 @@ class BlindInsertion(PegInsertion):
     """
 
     name = "blind_insertion"
+    EXPERT_PHASES = ("align", "approach", "search", "insert", "hold")
     max_episode_steps = 250
     CHAMFER = 0.003
     SOCKET_YAW = (0.0, 0.0)
@@ -113,7 +111,7 @@ class BlindInsertion(PegInsertion):
         spos, _ = self._socket_pose(world)
         tip_w, _ = self._expert_plug_pose(world)
         depth = spos[2] - tip_w[2]  # below the plate surface; the plate is flat, so this is known
-        phase = SEARCH_PHASES[self._phase]
+        phase = self.expert_phase
         tcp_pos, _ = world.ee_pose()
         press = 0.004  # target leads the hand downwards by this much while in contact [m]
 
@@ -156,20 +154,11 @@ class BlindInsertion(PegInsertion):
             if depth >= self.SUCCESS_DEPTH + 0.002:
                 self._advance()
             elif self._counter > 5:  # slipped out of the chamfer: search again from here
-                self._phase = SEARCH_PHASES.index("search")
-                self._counter = 0
+                self._goto("search")
         else:
             act = pose_action(world, world.data.mocap_pos[world.mocap_id].copy(),
                               world.data.mocap_quat[world.mocap_id].copy(), close=True)
         return act
-
-    def _advance(self) -> None:
-        self._phase = min(self._phase + 1, len(SEARCH_PHASES) - 1)
-        self._counter = 0
-
-    @property
-    def expert_phase(self) -> str:
-        return SEARCH_PHASES[self._phase]
 
     def get_state(self) -> dict[str, Any]:
         return {**super().get_state(), "prior": self._prior.copy()}

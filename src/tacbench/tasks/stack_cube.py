@@ -21,9 +21,6 @@ from tacbench.tasks.base import (
 )
 from tacbench.tasks.registry import register_task
 
-_PHASES = ("reach", "descend", "grasp", "lift", "transport", "lower", "release", "retreat")
-
-
 @register_task
 class StackCube(Task):
     """Lift the red cube and stack it on the green cube.
@@ -52,6 +49,7 @@ class StackCube(Task):
     name = "stack_cube"
     max_episode_steps = 200
     success_hold_s = 0.5
+    EXPERT_PHASES = ("reach", "descend", "grasp", "lift", "transport", "lower", "release", "retreat")
 
     HALF = 0.02  # cube half-size [m]
     MASS_PICK, MASS_BASE = 0.06, 0.15
@@ -82,8 +80,7 @@ class StackCube(Task):
         self._pick_geom = m.geom("cube_pick_geom").id
         self._base_geom = m.geom("cube_base_geom").id
         self._pads = tuple(m.geom(g).id for g in world.names.pad_geoms)
-        self._phase = 0
-        self._counter = 0
+        self.reset_expert()
 
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
         while True:
@@ -94,8 +91,7 @@ class StackCube(Task):
         for joint, p, yaw in ((self._pick_joint, xy[0], yaws[0]), (self._base_joint, xy[1], yaws[1])):
             set_free_body(world, joint, [p[0], p[1], self.HALF], yaw_quat(yaw))
         world.forward()
-        self._phase = 0
-        self._counter = 0
+        self.reset_expert()
 
     # --- evaluation -------------------------------------------------------------------------
     def _poses(self, world: World):
@@ -141,7 +137,7 @@ class StackCube(Task):
         pick_yaw = quat_yaw(d.xquat[self._pick_body])
         base_yaw = quat_yaw(d.xquat[self._base_body])
         grasp_yaw = wrap_quarter_turn(pick_yaw)
-        phase = _PHASES[self._phase]
+        phase = self.expert_phase
         carry_z = base[2] + self.HALF + self.LIFT_CLEARANCE + self.HALF
         place_yaw = grasp_yaw + wrap_quarter_turn(base_yaw - pick_yaw)
 
@@ -190,18 +186,3 @@ class StackCube(Task):
             goal = np.array([pick[0], pick[1], base[2] + 0.15])
             act = pose_action(world, goal, d.mocap_quat[world.mocap_id].copy(), close=False, speed=0.6)
         return act
-
-    def _advance(self) -> None:
-        self._phase = min(self._phase + 1, len(_PHASES) - 1)
-        self._counter = 0
-
-    @property
-    def expert_phase(self) -> str:
-        return _PHASES[self._phase]
-
-    def get_state(self) -> dict[str, Any]:
-        return {"phase": self._phase, "counter": self._counter}
-
-    def set_state(self, state: dict[str, Any]) -> None:
-        self._phase = int(state["phase"])
-        self._counter = int(state["counter"])
