@@ -46,7 +46,9 @@ def test_block_average_and_crosstalk_conserve_the_total():
 
 def test_total_force_matches_mujoco_contact_force():
     """Probe pushed with a known force settles on the pad; the FlexiTac total agrees with the
-    contact normal force MuJoCo applies (and with the applied force)."""
+    contact normal force MuJoCo applies (and with the applied force). The map is rescaled to
+    MuJoCo's force, so this checks the force extraction and that blur, baseline and saturation
+    conserve the total, not the spring stiffness (which then sets only the distribution)."""
     for probe in ("peg", "sphere", "cylinder"):
         scene = build_probe_scene(FLEX, probe)
         for force in (2.0, 6.0):
