@@ -40,17 +40,18 @@ def tactile_panel(tactile: np.ndarray) -> np.ndarray:
 
 
 def compose_frame(obs: dict[str, np.ndarray], camera: np.ndarray | None = None) -> np.ndarray:
-    """Camera image with the left and right tactile panels to its right, same height."""
+    """Camera image with the left and right tactile panels to its right, same height (224 px
+    tall, panels only, when there is no camera)."""
     cam = obs.get("rgb") if camera is None else camera
-    if cam is None:
-        raise ValueError("compose_frame needs a camera image (obs['rgb'] or camera=...)")
-    h = cam.shape[0]
-    panels = [cam]
+    tactile = [obs[k] for k in ("tactile_left", "tactile_right") if k in obs]
+    if cam is None and not tactile:
+        raise ValueError("compose_frame needs a camera image or tactile observations")
+    h = cam.shape[0] if cam is not None else 224
     gap = np.full((h, 4, 3), 255, dtype=np.uint8)
-    for key in ("tactile_left", "tactile_right"):
-        if key in obs:
-            panels += [gap, _resize_nearest(tactile_panel(obs[key]), h)]
-    return np.concatenate(panels, axis=1)
+    panels = [] if cam is None else [cam]
+    for t in tactile:
+        panels += [gap, _resize_nearest(tactile_panel(t), h)]
+    return np.concatenate(panels if cam is not None else panels[1:], axis=1)
 
 
 def write_video(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
