@@ -2,7 +2,7 @@
 
 This is where the robot (``sim``) meets the sensor models (``sensors``): the pad bodies of the
 gripper receive one :func:`tacbench.sensors.add_tactile_pad` each, whose gel box replaces the
-robot's plain pad collider and takes the robot's pad contact parameters (friction, softness).
+robot's plain pad collider, with the robot's pad friction and the sensor's own softness.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ class Touch:
             handle = sensors.add_tactile_pad(spec, spec.body(body), self.sensor, f"tactile_{side}")
             gel = spec.geom(handle.geom)
             gel.friction = list(robot.pad_friction)
-            gel.solref = list(robot.pad_solref)
+            gel.solref = list(self.sensor.gel_solref)  # the sensor's own softness (gel vs film)
             gel.solimp = list(robot.pad_solimp)
             gel.condim = 4
             gel.priority = 1

@@ -56,6 +56,9 @@ class SensorSpec:
         saturation_n: per-taxel force at full scale, N.
         crosstalk_sigma_taxels: Gaussian cross-talk between neighbouring taxels, in taxels.
         baseline: reading with no load, fraction of full scale.
+        gel_solref: MuJoCo contact softness of the gel (time constant [s], damping ratio): how
+            far a pressed object sinks in. An approximation: MuJoCo's soft contact stands in
+            for the gel's elasticity (measured depths at the 20 N grip: benchmarks/RESULTS.md).
     """
 
     name: str
@@ -76,6 +79,7 @@ class SensorSpec:
     saturation_n: float = 0.0
     crosstalk_sigma_taxels: float = 0.0
     baseline: float = 0.0
+    gel_solref: tuple[float, float] = (0.01, 1.0)
 
     def __post_init__(self) -> None:
         def bad(field: str, why: str) -> ValueError:
@@ -110,6 +114,8 @@ class SensorSpec:
             raise bad("pad_size_mm", f"must be positive, got {self.pad_size_mm}")
         if self.gel_thickness_mm <= 0:
             raise bad("gel_thickness_mm", f"must be positive, got {self.gel_thickness_mm}")
+        if len(self.gel_solref) != 2 or not self.gel_solref[0] > 0 or not self.gel_solref[1] > 0:
+            raise bad("gel_solref", f"must be (time constant > 0, damping ratio > 0), got {self.gel_solref}")
         if self.max_depth_mm <= 0:
             raise bad("max_depth_mm", f"must be positive, got {self.max_depth_mm}")
         if self.max_depth_mm > self.gel_thickness_mm:
@@ -214,7 +220,7 @@ register_sensor(SensorSpec(
     pad_size_mm=(320 * 0.0877, 240 * 0.0877), pad_margin_mm=(1.97, 1.47),
     gel_thickness_mm=4.0, image_shape=(240, 320, 3), depth_shape=(60, 80),
     marker_grid=(9, 12), marker_radius_mm=0.35, marker_lateral_gain=0.3,
-    gel_sigma_mm=0.5, max_depth_mm=3.0, calibration="builtin", noise_std=2.0,
+    gel_sigma_mm=0.5, max_depth_mm=3.0, calibration="builtin", noise_std=2.0, gel_solref=(0.012, 1.0),
 ))
 # GelSight Mini: 0.0634 mm/px -> 20.3 x 15.2 mm (pad about 20 x 15 mm), 7 x 9 markers.
 register_sensor(SensorSpec(
@@ -222,7 +228,7 @@ register_sensor(SensorSpec(
     pad_size_mm=(320 * 0.0634, 240 * 0.0634), pad_margin_mm=(0.5, 0.5),
     gel_thickness_mm=2.5, image_shape=(240, 320, 3), depth_shape=(60, 80),
     marker_grid=(7, 9), marker_radius_mm=0.25, marker_lateral_gain=0.3,
-    gel_sigma_mm=0.35, max_depth_mm=2.0, calibration="builtin", noise_std=2.0,
+    gel_sigma_mm=0.35, max_depth_mm=2.0, calibration="builtin", noise_std=2.0, gel_solref=(0.01, 1.0),
 ))
 # FlexiTac (3D-ViTac): 16 x 16 taxels at about 2 mm pitch on a thin flexible film;
 # k = 5000 N/m and Fmax = 10 N (DESIGN.md, from the public FlexiTac simulator), applied per taxel.
@@ -231,7 +237,7 @@ register_sensor(SensorSpec(
     pad_size_mm=(32.0, 32.0), pad_margin_mm=(0.5, 0.5),
     gel_thickness_mm=1.0, image_shape=(16, 16), depth_shape=(64, 64),
     max_depth_mm=1.0, noise_std=0.01, stiffness_n_per_m=5000.0, saturation_n=10.0,
-    crosstalk_sigma_taxels=0.5, baseline=0.02,
+    crosstalk_sigma_taxels=0.5, baseline=0.02, gel_solref=(0.005, 1.0),
 ))
 # No touch: no pad is added and the observation is empty.
 register_sensor(SensorSpec(name="none", kind="none", pad_size_mm=(0.0, 0.0), image_shape=()))
