@@ -17,6 +17,8 @@ _EXTRAS: dict[str, tuple[str, str]] = {
     "pyarrow": ("lerobot", "pyarrow pandas"),
     "pyarrow.parquet": ("lerobot", "pyarrow"),
     "pandas": ("lerobot", "pandas"),
+    "safetensors": ("train", "'safetensors>=0.8,<0.9'"),
+    "safetensors.torch": ("train", "'safetensors>=0.8,<0.9'"),
 }
 
 

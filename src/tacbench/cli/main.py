@@ -70,8 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_tactile)
 
     from tacbench.cli.data_cmds import add_parsers
+    from tacbench.policies.cli import add_parsers as add_policy_parsers
 
     add_parsers(sub)
+    add_policy_parsers(sub)
     return parser
 
 

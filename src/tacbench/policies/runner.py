@@ -1,0 +1,122 @@
+"""Run a trained policy in an environment: observation history in, receding-horizon actions out.
+
+The dataset convention fixes the alignment: with obs horizon To and action offset o, the chunk
+sampled at step t starts at t + o, so the action for the current step is chunk index -o. The
+runner executes ``n_action_steps`` actions from there, then samples a new chunk. At reset the
+history is filled with the first observation (the dataset's edge padding).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from tacbench.data.dataset import resize_frames
+from tacbench.data.features import FeatureSpec
+from tacbench.data.stats import Normalizer
+from tacbench.policies.encoders import modality_keys
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Attributes:
+        n_action_steps: actions executed per sampled chunk (receding horizon); at most
+            Ta + action_offset (the chunk's future part).
+        seed: seeds the DDIM initial noise (the same seed gives the same actions).
+        corrupt: test-time stream corruption: modality (vision, touch, proprio) -> ``zero`` or
+            ``noise`` (uniform noise in the input's value range, images [0, 1]).
+        device: torch device of the policy.
+    """
+
+    n_action_steps: int = 8
+    seed: int = 0
+    corrupt: tuple[tuple[str, str], ...] = ()
+    device: str = "cpu"
+
+
+def frame_to_tensor(spec: FeatureSpec, normalizer: Normalizer, key: str, x: np.ndarray) -> np.ndarray:
+    """One env observation of ``key`` as the dataset serves it: images (C, H, W) float32 in
+    [0, 1] at the spec's resolution, maps (1, H, W), vectors (D,) normalised."""
+    feat = spec.obs[key]
+    x = np.asarray(x)
+    if feat.kind == "image":
+        if x.shape[:2] != tuple(feat.shape[1:]):
+            x = resize_frames(x[None], tuple(feat.shape[1:]))[0]
+        return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32) / 255.0
+    if feat.kind == "map":
+        x = x.astype(np.float32)
+        if x.shape != tuple(feat.shape[1:]):
+            x = resize_frames(x[None], tuple(feat.shape[1:]))[0]
+        return x[None]
+    return normalizer.normalize(key, x.reshape(-1).astype(np.float32)).astype(np.float32)
+
+
+def corrupt_obs(obs: Mapping[str, torch.Tensor], spec: FeatureSpec, corrupt: Mapping[str, str],
+                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    """Zero or replace with noise the inputs of the named modalities (test-time ablation)."""
+    groups = modality_keys(spec)
+    out = dict(obs)
+    for m, mode in corrupt.items():
+        if m not in groups:
+            raise ValueError(f"unknown modality {m!r}; expected one of {sorted(groups)}")
+        for k in groups[m]:
+            if mode == "zero":
+                out[k] = torch.zeros_like(obs[k])
+            elif mode == "noise":
+                r = torch.rand(obs[k].shape, generator=generator, device=obs[k].device)
+                out[k] = r if spec.obs[k].kind == "image" else r * 2 - 1
+            else:
+                raise ValueError(f"corruption must be 'zero' or 'noise', got {mode!r}")
+    return out
+
+
+class PolicyRunner:
+    """``reset()``, then ``act(obs) -> (A,)`` unnormalised action per env step."""
+
+    def __init__(self, policy: torch.nn.Module, spec: FeatureSpec, normalizer: Normalizer,
+                 cfg: RunnerConfig = RunnerConfig()):
+        self.policy, self.spec, self.normalizer, self.cfg = policy.eval(), spec, normalizer, cfg
+        self.first = -spec.action_offset
+        future = spec.action_horizon - self.first
+        if not 1 <= cfg.n_action_steps <= future:
+            raise ValueError(f"n_action_steps must be in [1, {future}] (action horizon {spec.action_horizon}, "
+                             f"offset {spec.action_offset}), got {cfg.n_action_steps}")
+        self.device = torch.device(cfg.device)
+        self.reset()
+
+    @classmethod
+    def from_run(cls, run: str, cfg: RunnerConfig = RunnerConfig(), ema: bool = True) -> PolicyRunner:
+        from tacbench.policies.train import load_policy
+
+        policy, info = load_policy(run, ema=ema, device=cfg.device)
+        return cls(policy, info["spec"], info["normalizer"], cfg)
+
+    def reset(self) -> None:
+        self.history: deque[dict[str, np.ndarray]] = deque(maxlen=self.spec.obs_horizon)
+        self.queue: deque[np.ndarray] = deque()
+        self.generator = torch.Generator(self.device).manual_seed(self.cfg.seed)
+        self.chunks = 0
+
+    def _obs_batch(self) -> dict[str, torch.Tensor]:
+        frames = list(self.history)
+        frames = [frames[0]] * (self.spec.obs_horizon - len(frames)) + frames
+        obs = {k: torch.from_numpy(np.stack([f[k] for f in frames]))[None].to(self.device) for k in self.spec.obs}
+        if self.cfg.corrupt:
+            obs = corrupt_obs(obs, self.spec, dict(self.cfg.corrupt), self.generator)
+        return obs
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        missing = [k for k in self.spec.obs if k not in obs]
+        if missing:
+            raise KeyError(f"observation lacks {missing} that the policy was trained on")
+        self.history.append({k: frame_to_tensor(self.spec, self.normalizer, k, obs[k]) for k in self.spec.obs})
+        if not self.queue:
+            chunk = self.policy.sample(self._obs_batch(), generator=self.generator)[0].cpu().numpy()
+            chunk = self.normalizer.unnormalize("action", chunk)
+            self.queue.extend(chunk[self.first : self.first + self.cfg.n_action_steps])
+            self.chunks += 1
+        return np.asarray(self.queue.popleft(), dtype=np.float32)

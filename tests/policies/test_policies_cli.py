@@ -1,0 +1,34 @@
+"""`tacbench train` argument parsing and one tiny run through the command."""
+
+import argparse
+import json
+
+import pytest
+
+from tacbench.policies.cli import _cmd_train, add_parsers, config_from_args
+
+
+def _parse(*argv):
+    parser = argparse.ArgumentParser()
+    add_parsers(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["train", *argv])
+
+
+def test_preset_and_overrides():
+    cfg = config_from_args(_parse("--policy", "cma", "--data", "d", "--out", "o", "--preset", "paper",
+                                  "--steps", "12", "--no-gates", "--modalities", "vision,proprio"))
+    assert cfg.preset == "paper" and cfg.steps == 12 and cfg.policy_cfg.gates is False
+    assert cfg.policy_cfg.modalities == ("vision", "proprio") and cfg.policy_cfg.encoder.base_channels == 64
+    with pytest.raises(ValueError, match="--no-gates applies to cma"):
+        config_from_args(_parse("--policy", "cp", "--data", "d", "--out", "o", "--no-gates"))
+
+
+def test_train_command_runs(tiny_store, tmp_path, capsys):
+    args = _parse("--policy", "early_fusion", "--data", str(tiny_store), "--out", str(tmp_path / "run"),
+                  "--steps", "2", "--batch-size", "4", "--camera-size", "8x8", "--tactile-size", "8x8",
+                  "--no-progress")
+    assert _cmd_train(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["step"] == 2 and out["preset"] == "smoke"
+    spec = json.loads((tmp_path / "run" / "config.json").read_text())["feature_spec"]
+    assert spec["obs"]["rgb"]["shape"] == [3, 8, 8] and spec["obs"]["tactile_left"]["shape"] == [3, 8, 8]
