@@ -173,12 +173,13 @@ def posture_torque(
         lower, upper: (n,) joint limits [rad].
     """
     tau = cfg.kp_null * (q_home - q)
-    op_inv = jac @ minv_jt  # J M^-1 J^T, (6, 6)
-    op_inv[np.diag_indices(6)] += 1e-6  # regularise near singularities
-    tau = tau - jac.T @ np.linalg.solve(op_inv, minv_jt.T @ tau)
-    low_gap = q - (lower + cfg.limit_margin)
-    high_gap = (upper - cfg.limit_margin) - q
-    tau += cfg.k_limit * (np.maximum(0.0, -low_gap) - np.maximum(0.0, -high_gap))
+    op_inv = jac @ minv_jt  # J M^-1 J^T, (6, 6), symmetric positive (semi)definite
+    # Cholesky solve in C (runs every control step); mindiag regularises near singularities.
+    mujoco.mju_cholFactor(op_inv, 1e-6)
+    y = np.empty(6)
+    mujoco.mju_cholSolve(y, op_inv, minv_jt.T @ tau)
+    tau -= jac.T @ y
+    tau += cfg.k_limit * (np.maximum(0.0, (lower + cfg.limit_margin) - q) - np.maximum(0.0, q - (upper - cfg.limit_margin)))
     return tau
 
 

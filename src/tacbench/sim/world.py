@@ -247,14 +247,15 @@ class World:
         """Advance ``nstep`` physics steps (default: one control period). Returns False if the
         simulation became unstable (MuJoCo bad-state warnings or non-finite state)."""
         d = self.data
-        before = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
+        warn = d.warning
+        before = sum(warn[w].number for w in _UNSTABLE_WARNINGS)
         t0 = d.time
         mujoco.mj_step(self.model, d, nstep=self.cfg.substeps if nstep is None else nstep)
         # mj_step leaves derived quantities (poses, contacts) at the start of the last substep;
         # recompute them so observations match the state and a restored state behaves the same.
         mujoco.mj_forward(self.model, d)
         self._contacts = None
-        after = [d.warning[w].number for w in _UNSTABLE_WARNINGS]
+        after = sum(warn[w].number for w in _UNSTABLE_WARNINGS)
         return after == before and d.time > t0 and bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
 
     def forward(self) -> None:
