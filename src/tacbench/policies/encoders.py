@@ -49,7 +49,9 @@ class ResNetEncoder(nn.Module):
 
     Stage widths are ``base_channels * (1, 2, 4, 8)`` (64 = ResNet-18). Images of at least 96
     pixels a side get the ImageNet stem (7x7 stride 2 + max-pool); smaller ones (the CPU
-    training resolutions) a 3x3 stride-1 stem, so 32x32 inputs keep a 4x4 last feature map.
+    training resolutions) a 3x3 stride-2 stem, so 32x32 inputs end in a 2x2 feature map. (A
+    stride-1 stem kept full-resolution maps in the first stage and made a smoke training step
+    3.5x slower: 0.19 vs 0.05 s for the camera encoder at batch 128 on one CPU thread.)
     """
 
     def __init__(self, in_channels: int, image_hw: tuple[int, int], cfg: EncoderConfig, tokens: bool = True):
@@ -59,7 +61,7 @@ class ResNetEncoder(nn.Module):
             self.stem = nn.Sequential(nn.Conv2d(in_channels, c, 7, 2, 3, bias=False), group_norm(c, cfg.groups),
                                       nn.ReLU(), nn.MaxPool2d(3, 2, 1))
         else:
-            self.stem = nn.Sequential(nn.Conv2d(in_channels, c, 3, 1, 1, bias=False), group_norm(c, cfg.groups),
+            self.stem = nn.Sequential(nn.Conv2d(in_channels, c, 3, 2, 1, bias=False), group_norm(c, cfg.groups),
                                       nn.ReLU())
         layers, cin = [], c
         for i, n in enumerate(cfg.blocks):
