@@ -70,10 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_tactile)
 
     from tacbench.cli.data_cmds import add_parsers
+    from tacbench.evaluation.cli import add_parsers as add_eval_parsers
     from tacbench.policies.cli import add_parsers as add_policy_parsers
 
     add_parsers(sub)
     add_policy_parsers(sub)
+    add_eval_parsers(sub)
     return parser
 
 

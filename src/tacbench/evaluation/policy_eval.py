@@ -1,0 +1,356 @@
+"""Closed-loop evaluation of a trained policy: ``run(EvalConfig)`` / ``tacbench eval``.
+
+Frozen seed protocol (``PROTOCOL = "tacbench-eval-v1"``), so results of different users are
+comparable:
+
+* Evaluation seed ``s`` (``s = 0 .. seeds-1``), episode ``e`` (``e = 0 .. episodes-1``) resets
+  the env with ``eval_env_seed(s, e) = numpy.random.SeedSequence([EVAL_SEED_ENTROPY, s,
+  e]).generate_state(1, uint32)[0]``, with the fixed constant ``EVAL_SEED_ENTROPY``. Collection
+  seeds attempt ``j`` with ``SeedSequence([base_seed, j])`` (two entropy words): the evaluation
+  entropy has three words and a constant prefix, so the two streams are independent hashes
+  and do not coincide except by a 2^-32 chance per pair. ``run`` additionally counts overlaps
+  with the seeds of the run's training store (``train_seed_overlap`` in the results).
+* The policy's sampling seed (the DDIM initial noise, ``RunnerConfig.seed``) is the seed
+  index ``s``; the runner is reset (and its generator reseeded) at the start of every episode.
+* Every episode runs to ``max_steps`` (default: the task's episode length) or until the env
+  terminates, truncates or becomes unstable; actions are clipped to the action space.
+  ``success_at_end`` is ``info["success"]`` after the last step (false if the simulation became
+  unstable), ``success_ever`` is ``info["success_ever"]``.
+* An episode is a pure function of (run, task, sensor, env options, s, e), so the results do
+  not depend on the number of worker processes.
+
+Statistics: per-seed success rates r_1..r_n; the mean and the sample standard deviation
+(ddof=1; 0 for n=1) over seeds; the 95% confidence interval is the normal-approximation
+t-interval over the per-seed rates, mean +- t_{0.975, n-1} * std / sqrt(n), clipped to
+[0, 1] (``None`` for a single seed).
+
+Worker processes are spawned (as in collection), each with one BLAS and one torch thread, and
+run episodes in a fixed order.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tacbench._deps import require
+
+PROTOCOL = "tacbench-eval-v1"
+EVAL_SEED_ENTROPY = 0x7AC_E7A1  # fixed forever for PROTOCOL v1
+EVAL_SEED_RULE = "numpy.random.SeedSequence([0x7ACE7A1, seed_index, episode_index]).generate_state(1, uint32)[0]"
+CI_METHOD = "t-interval over per-seed success rates: mean +- t(0.975, n-1) * std(ddof=1) / sqrt(n), clipped to [0, 1]"
+_CORRUPT_MODES = ("zero", "noise")
+_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+# Two-sided 95% Student-t quantiles t(0.975, df) for df = 1..30.
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Attributes:
+        run: training run directory (``tacbench train --out``).
+        task: task to evaluate on (default: the task of the run's training data).
+        sensor: tactile sensor (default: the run's training data's).
+        episodes: episodes per evaluation seed (the paper: 50).
+        seeds: evaluation seeds (the paper: 3); seed s is the policy's sampling seed.
+        workers: worker processes (spawned; one BLAS thread each).
+        max_steps: control steps per episode (default: the task's episode length).
+        video_episodes: episodes per seed (the first ones) written as videos (camera +
+            tactile panels); 0 for none.
+        out: results JSON path (default: ``RUN/eval_<task>_<sensor>.json``); videos go to the
+            folder ``<out stem>_videos`` beside it.
+        device: torch device of the policy.
+        corrupt: test-time stream corruption, (modality, ``zero`` | ``noise``) pairs, passed
+            to ``RunnerConfig.corrupt``.
+        n_action_steps: actions executed per sampled chunk (default: 8, capped at the
+            chunk's future part).
+        env_options: ``tacbench.make`` keyword arguments as (name, value) pairs (default:
+            those the training data was collected with).
+        progress: show a progress bar (episodes, running success rate).
+    """
+
+    run: str = ""
+    task: str | None = None
+    sensor: str | None = None
+    episodes: int = 50
+    seeds: int = 3
+    workers: int = 1
+    max_steps: int | None = None
+    video_episodes: int = 1
+    out: str | None = None
+    device: str = "cpu"
+    corrupt: tuple[tuple[str, str], ...] = ()
+    n_action_steps: int | None = None
+    env_options: tuple[tuple[str, Any], ...] | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.run:
+            raise ValueError("EvalConfig.run (a training run directory) must be given")
+        for name in ("episodes", "seeds", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"EvalConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"EvalConfig.max_steps must be at least 1, got {self.max_steps}")
+        if self.video_episodes < 0:
+            raise ValueError(f"EvalConfig.video_episodes must be >= 0, got {self.video_episodes}")
+        if self.n_action_steps is not None and self.n_action_steps < 1:
+            raise ValueError(f"EvalConfig.n_action_steps must be at least 1, got {self.n_action_steps}")
+        for pair in self.corrupt:
+            if len(pair) != 2 or pair[1] not in _CORRUPT_MODES:
+                raise ValueError(f"EvalConfig.corrupt entries must be (modality, 'zero'|'noise'), got {pair!r}")
+
+
+def eval_env_seed(seed_index: int, episode: int) -> int:
+    """The env reset seed of episode ``episode`` of evaluation seed ``seed_index`` (protocol v1)."""
+    if seed_index < 0 or episode < 0:
+        raise ValueError(f"seed index and episode must be >= 0, got {seed_index}, {episode}")
+    return int(np.random.SeedSequence([EVAL_SEED_ENTROPY, int(seed_index), int(episode)])
+               .generate_state(1, np.uint32)[0])
+
+
+def t_quantile_975(df: int) -> float:
+    """Two-sided 95% Student-t quantile (table for df <= 30, Cornish-Fisher expansion above)."""
+    if df < 1:
+        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959964
+    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+
+
+def seed_stats(rates: list[float]) -> dict[str, Any]:
+    """Mean, std (ddof=1) and 95% t-interval over per-seed rates."""
+    r = np.asarray(rates, dtype=float)
+    n = len(r)
+    mean = float(r.mean())
+    std = float(r.std(ddof=1)) if n > 1 else 0.0
+    ci = None
+    if n > 1:
+        half = t_quantile_975(n - 1) * std / math.sqrt(n)
+        ci = [max(0.0, mean - half), min(1.0, mean + half)]
+    return {"per_seed": [float(x) for x in r], "mean": mean, "std": std, "ci95": ci}
+
+
+# -------------------------------------------------------------------------------------------
+# Resolving the run
+
+
+def _tuple_options(pairs) -> tuple[tuple[str, Any], ...]:
+    def fix(v):
+        return tuple(fix(x) for x in v) if isinstance(v, list) else v
+
+    return tuple((str(k), fix(v)) for k, v in pairs)
+
+
+def _variant_label(policy: str, policy_cfg, corrupt) -> str:
+    """The architecture column of the report: policy name plus its ablation switches."""
+    from tacbench.policies.config import MODALITIES
+
+    tags = []
+    mods = tuple(getattr(policy_cfg, "modalities", MODALITIES))
+    tags += [f"-{m}" for m in MODALITIES if m not in mods]
+    if getattr(policy_cfg, "gates", True) is False:
+        tags.append("no-gates")
+    if getattr(policy_cfg, "freeze_experts", False):
+        tags.append("frozen-experts")
+    tags += [f"{m}={mode}" for m, mode in corrupt]
+    return policy + (f" ({', '.join(tags)})" if tags else "")
+
+
+def _resolve(cfg: EvalConfig) -> dict[str, Any]:
+    """Everything the workers need, read from the run directory and its training store."""
+    run = Path(cfg.run)
+    if not run.is_dir():
+        raise ValueError(f"run directory {cfg.run} does not exist")
+    if not (run / "config.json").is_file():
+        raise ValueError(f"{cfg.run} is not a training run (no config.json)")
+    from tacbench.policies.train import latest_checkpoint, load_policy
+
+    if latest_checkpoint(run) is None:
+        raise ValueError(f"run {cfg.run} has no checkpoint yet")
+    _, info = load_policy(run, device="cpu")
+    train_cfg, spec = info["train_cfg"], info["spec"]
+    meta, train_seeds = {}, set()
+    try:
+        from tacbench.data.store import EpisodeStore
+
+        store = EpisodeStore.open(train_cfg.data)
+        meta = dict(store.meta)
+        train_seeds = {int(r.seed) for r in store.attempts()}
+    except (OSError, ValueError, KeyError):  # the training store may have moved; then task and sensor must be given
+        meta = {}
+    task = cfg.task or meta.get("task")
+    sensor = cfg.sensor or meta.get("sensor")
+    if not task or not sensor:
+        raise ValueError(f"cannot read the training task/sensor of {cfg.run} (store {train_cfg.data!r} not found); "
+                         "pass task and sensor explicitly")
+    from tacbench.tasks import get_task
+
+    get_task(task)  # ValueError listing the valid tasks
+    env_options = (_tuple_options(meta.get("env_options", [])) if cfg.env_options is None
+                   else _tuple_options(cfg.env_options))
+    future = spec.action_horizon + spec.action_offset
+    n_act = cfg.n_action_steps if cfg.n_action_steps is not None else min(8, future)
+    mods = {m for m, _ in cfg.corrupt}
+    from tacbench.policies.encoders import modality_keys
+
+    unknown = sorted(mods - set(modality_keys(spec)))
+    if unknown:
+        raise ValueError(f"cannot corrupt {unknown}: the policy's modalities are {sorted(modality_keys(spec))}")
+
+    from tacbench.envs import make
+
+    env = make(task, sensor=sensor, **dict(env_options))
+    try:
+        missing = [k for k in spec.obs if k not in env.observation_space.spaces]
+        if missing:
+            raise ValueError(f"{task} with sensor {sensor} does not observe {missing}, which the policy "
+                             f"{train_cfg.policy} in {cfg.run} was trained on")
+        max_steps = cfg.max_steps or int(env.unwrapped.max_episode_steps)
+        fps = float(env.metadata["render_fps"])
+    finally:
+        env.close()
+    out = Path(cfg.out) if cfg.out else run / f"eval_{task}_{sensor}.json"
+    return {"run": str(run), "task": task, "sensor": sensor, "env_options": [list(p) for p in env_options],
+            "policy": train_cfg.policy, "label": _variant_label(train_cfg.policy, train_cfg.policy_cfg, cfg.corrupt),
+            "checkpoint_step": info["step"], "max_steps": max_steps, "fps": fps, "n_action_steps": n_act,
+            "corrupt": [list(p) for p in cfg.corrupt], "device": cfg.device, "out": str(out),
+            "video_dir": str(out.with_name(out.stem + "_videos")), "train_seeds": train_seeds}
+
+
+# -------------------------------------------------------------------------------------------
+# Worker side
+
+_STATE: dict[str, Any] = {}
+
+
+def _init_worker(spec: dict[str, Any]) -> None:
+    import torch
+
+    from tacbench.envs import make
+    from tacbench.policies.train import load_policy
+
+    torch.set_num_threads(1)
+    policy, info = load_policy(spec["run"], device=spec["device"])
+    env = make(spec["task"], sensor=spec["sensor"], **dict(_tuple_options(spec["env_options"])))
+    _STATE.clear()
+    _STATE.update(spec=spec, policy=policy, info=info, env=env)
+
+
+def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
+    """Run episode ``e`` of evaluation seed ``s`` (optionally recording a video)."""
+    from tacbench.evaluation.video import compose_frame, write_video
+    from tacbench.policies.runner import PolicyRunner, RunnerConfig
+
+    s, e, record = job
+    spec, env, info = _STATE["spec"], _STATE["env"], _STATE["info"]
+    runner = PolicyRunner(_STATE["policy"], info["spec"], info["normalizer"],
+                          RunnerConfig(n_action_steps=spec["n_action_steps"], seed=s,
+                                       corrupt=tuple(tuple(p) for p in spec["corrupt"]), device=spec["device"]))
+    seed = eval_env_seed(s, e)
+    obs, inf = env.reset(seed=seed)
+    runner.reset()
+    low, high = env.action_space.low, env.action_space.high
+    frames = [compose_frame(obs)] if record else None
+    total, steps, unstable = 0.0, 0, False
+    for _ in range(spec["max_steps"]):
+        action = np.clip(runner.act(obs), low, high)
+        obs, reward, terminated, truncated, inf = env.step(action)
+        total += float(reward)
+        steps += 1
+        if record:
+            frames.append(compose_frame(obs))
+        unstable = bool(inf.get("sim_unstable", False))
+        if terminated or truncated or unstable:
+            break
+    ep = {"seed_index": s, "episode": e, "env_seed": seed, "success": bool(inf["success"]) and not unstable,
+          "success_ever": bool(inf["success_ever"]), "sim_unstable": unstable, "steps": steps, "return": total,
+          "video": None, "worker": os.getpid()}
+    if record:
+        path = Path(spec["video_dir"]) / f"seed{s}_ep{e:03d}.mp4"
+        ep["video"] = str(write_video(frames, path, fps=spec["fps"]))
+    return ep
+
+
+# -------------------------------------------------------------------------------------------
+# The driver
+
+
+def run(cfg: EvalConfig) -> dict[str, Any]:
+    """Evaluate the policy of ``cfg.run``; writes and returns the results (see the module
+    docstring for the protocol and the statistics)."""
+    if cfg.video_episodes:
+        require("imageio", "episode videos (or set video_episodes=0)")
+        require("imageio_ffmpeg", "mp4 episode videos (or set video_episodes=0)")
+    tqdm = require("tqdm", "progress bars").tqdm if cfg.progress else None
+    res = _resolve(cfg)
+    train_seeds = res.pop("train_seeds")
+    spec = {k: res[k] for k in ("run", "task", "sensor", "env_options", "device", "max_steps", "fps",
+                                 "n_action_steps", "corrupt", "video_dir")}
+    jobs = [(s, e, e < cfg.video_episodes) for s in range(cfg.seeds) for e in range(cfg.episodes)]
+    t0 = time.perf_counter()
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    episodes: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc=f"eval {res['label']} on {res['task']}/{res['sensor']}", unit="ep") if tqdm else None
+    pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                               initargs=(spec,))
+    try:
+        # Workers are spawned while jobs are submitted: one BLAS thread each unless the user chose.
+        added = [k for k in _THREAD_VARS if k not in os.environ]
+        os.environ.update({k: "1" for k in added})
+        try:
+            futures = [pool.submit(_episode, job) for job in jobs]
+        finally:
+            for k in added:
+                os.environ.pop(k, None)
+        for fut in futures:  # in job order
+            try:
+                episodes.append(fut.result())
+            except BrokenProcessPool as err:
+                raise RuntimeError(f"an evaluation worker process died ({err}); rerun to retry") from None
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(success=f"{np.mean([x['success'] for x in episodes]):.0%}", refresh=False)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        if bar is not None:
+            bar.close()
+
+    by_seed = [[ep for ep in episodes if ep["seed_index"] == s] for s in range(cfg.seeds)]
+    results = {
+        "protocol": PROTOCOL,
+        "seed_rule": EVAL_SEED_RULE,
+        "policy_seed_rule": "RunnerConfig.seed = seed_index, reseeded at every episode",
+        "ci_method": CI_METHOD,
+        "task": res["task"], "sensor": res["sensor"], "policy": res["policy"], "label": res["label"],
+        "run": res["run"], "checkpoint_step": res["checkpoint_step"], "env_options": res["env_options"],
+        "corrupt": res["corrupt"], "n_action_steps": res["n_action_steps"], "max_steps": res["max_steps"],
+        "episodes_per_seed": cfg.episodes, "seeds": cfg.seeds, "workers": cfg.workers,
+        "success_at_end": seed_stats([float(np.mean([ep["success"] for ep in eps])) for eps in by_seed]),
+        "success_ever": seed_stats([float(np.mean([ep["success_ever"] for ep in eps])) for eps in by_seed]),
+        "mean_episode_length": float(np.mean([ep["steps"] for ep in episodes])),
+        "train_seed_overlap": sum(ep["env_seed"] in train_seeds for ep in episodes),
+        "videos": [ep["video"] for ep in episodes if ep["video"]],
+        "episodes": episodes,
+        "wall_s": time.perf_counter() - t0,
+    }
+    out = Path(res["out"])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(results, indent=2))
+    tmp.replace(out)
+    results["out"] = str(out)
+    return results
