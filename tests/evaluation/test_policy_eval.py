@@ -111,6 +111,28 @@ def test_worker_count_does_not_change_results(evaluated, tiny_run):
     assert _outcomes(two) == _outcomes(evaluated)
 
 
+def test_ray_backend_gives_the_same_results(evaluated, tiny_run, monkeypatch):
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        ray.shutdown()
+    monkeypatch.setenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # a private Ray on 127.0.0.1 only
+    run_dir, root = tiny_run
+    res = run(_cfg(run_dir, root / "ray.json", workers=2, backend="ray", ray_address="local"))
+    assert res["backend"] == "ray" and not ray.is_initialized()  # the private Ray was shut down
+    assert _outcomes(res) == _outcomes(evaluated)
+
+
+def test_an_episode_past_the_timeout_stops_the_evaluation(tiny_run):
+    run_dir, root = tiny_run
+    with pytest.raises(RuntimeError, match="episode 0 of seed 0 .* ran longer than 0.01 s"):
+        run(_cfg(run_dir, root / "t.json", episode_timeout_s=0.01))
+    assert not (root / "t.json").exists()
+    with pytest.raises(ValueError, match="backend"):
+        EvalConfig(run=run_dir, backend="slurm")
+    with pytest.raises(ValueError, match="episode_timeout_s"):
+        EvalConfig(run=run_dir, episode_timeout_s=0)
+
+
 def test_seed_protocol_is_frozen_and_disjoint_from_collection():
     from tacbench.data.store import derive_seed
 
@@ -164,8 +186,9 @@ def test_eval_cli_builds_the_config():
     parser = argparse.ArgumentParser()
     add_parsers(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["eval", "--run", "r", "--episodes", "4", "--seeds", "2", "--workers", "3",
-                              "--corrupt", "touch=zero", "--no-progress"])
+                              "--corrupt", "touch=zero", "--no-progress", "--backend", "ray", "--timeout", "60"])
     cfg = config_from_args(args)
     assert (cfg.run, cfg.episodes, cfg.seeds, cfg.workers, cfg.corrupt, cfg.progress, cfg.task) == \
         ("r", 4, 2, 3, (("touch", "zero"),), False, None)
+    assert (cfg.backend, cfg.episode_timeout_s, cfg.ray_address) == ("ray", 60.0, "auto")
     assert config_from_args(parser.parse_args(["eval", "--run", "r"])).episodes == 50

@@ -26,10 +26,16 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
-from tacbench.data.store import SEED_RULE, EpisodeStore, commit_episode, derive_seed, features_from_space
+from tacbench._ray import connect as connect_ray
+from tacbench.data.store import (
+    SEED_RULE,
+    EpisodeStore,
+    commit_episode,
+    derive_seed,
+    features_from_space,
+)
 
 DEFAULT_EPISODE_FN = "tacbench.data.collect:run_expert_episode"
-_RAY_LOOPBACK_VAR = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 
 @dataclass(frozen=True)
@@ -299,28 +305,8 @@ class _RayPool:
     """Ray tasks (one attempt each) on the connected cluster; the driver writes the store."""
 
     def __init__(self, n: int, spec: Mapping[str, Any], address: str, timeout_s: float):
-        if address == "local" and "ray" not in sys.modules:
-            # Ray reads this once, at import: with it, a local Ray binds every port to 127.0.0.1
-            # (by default it listens on all interfaces). Its child processes inherit it.
-            os.environ.setdefault(_RAY_LOOPBACK_VAR, "0")
-        self.ray = ray = require("ray", "the Ray collection backend")
-        self._owns = False
-        if not ray.is_initialized():
-            if address == "local":
-                if os.environ.get(_RAY_LOOPBACK_VAR) != "0":
-                    raise RuntimeError(
-                        f"a private Ray must bind to 127.0.0.1 only: set {_RAY_LOOPBACK_VAR}=0 before "
-                        "Ray is imported (or start a cluster yourself and pass its address)")
-                ray.init(num_cpus=n, include_dashboard=False, configure_logging=False, log_to_driver=False)
-                self._owns = True
-            else:
-                try:
-                    ray.init(address=address, log_to_driver=False)
-                except ConnectionError as err:
-                    raise RuntimeError(
-                        f"no Ray cluster at {address!r} ({err}); start one (`ray start --head "
-                        "--node-ip-address 127.0.0.1` with RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0) or use "
-                        "ray_address='local'") from None
+        self.ray, self._owns = connect_ray(address, n, "the Ray collection backend")
+        ray = self.ray
         self._n, self._timeout = n, timeout_s
         self._spec = ray.put(dict(spec))
         self._fn = ray.remote(num_cpus=1, max_retries=0)(_ray_attempt)

@@ -28,7 +28,9 @@ def config_from_args(args: argparse.Namespace):
     over = {k: v for k, v in {"task": args.task, "sensor": args.sensor, "episodes": args.episodes,
                               "seeds": args.seeds, "workers": args.workers, "max_steps": args.max_steps,
                               "video_episodes": args.video_episodes, "out": args.out, "device": args.device,
-                              "corrupt": args.corrupt, "n_action_steps": args.n_action_steps}.items()
+                              "corrupt": args.corrupt, "n_action_steps": args.n_action_steps,
+                              "backend": args.backend, "ray_address": args.ray_address,
+                              "episode_timeout_s": args.timeout}.items()
             if v is not None}
     return EvalConfig(run=args.run, progress=not args.no_progress, **over)
 
@@ -72,6 +74,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="test-time ablation, e.g. touch=zero or vision=noise")
     p.add_argument("--n-action-steps", type=int, default=None,
                    help="actions executed per chunk (default 8, capped at the chunk's future)")
+    p.add_argument("--backend", choices=("process", "ray"), default=None,
+                   help="where episodes run: local worker processes (default) or Ray tasks")
+    p.add_argument("--ray-address", default=None,
+                   help="Ray cluster ('auto': the running cluster, default; 'local': a private one on 127.0.0.1)")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="seconds an episode may take before the evaluation stops with an error")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_eval)
 

@@ -24,8 +24,12 @@ Statistics: per-seed success rates r_1..r_n; the mean and the sample standard de
 t-interval over the per-seed rates, mean +- t_{0.975, n-1} * std / sqrt(n), clipped to
 [0, 1] (``None`` for a single seed).
 
-Worker processes are spawned (as in collection), each with one BLAS and one torch thread, and
-run episodes in a fixed order.
+Episodes run in worker processes (``backend="process"``: spawned locally, as in collection)
+or as Ray tasks (``backend="ray"``: one episode per task on a running cluster, or a private
+one on 127.0.0.1 with ``ray_address="local"``), each with one BLAS and one torch thread.
+Results are gathered in job order, so both backends give the same results file (less the
+worker ids and the wall time). An episode that runs longer than ``episode_timeout_s`` stops the
+evaluation with an error naming it (nothing is counted for it).
 """
 
 from __future__ import annotations
@@ -75,6 +79,11 @@ class EvalConfig:
             chunk's future part).
         env_options: ``tacbench.make`` keyword arguments as (name, value) pairs (default:
             those the training data was collected with).
+        backend: ``"process"`` (local worker processes) or ``"ray"`` (Ray tasks).
+        ray_address: Ray cluster (``"auto"``: the running one; ``"local"``: a private one on
+            127.0.0.1, shut down afterwards).
+        episode_timeout_s: seconds an episode may take before the evaluation stops with an
+            error (None: no limit).
         progress: show a progress bar (episodes, running success rate).
     """
 
@@ -91,6 +100,9 @@ class EvalConfig:
     corrupt: tuple[tuple[str, str], ...] = ()
     n_action_steps: int | None = None
     env_options: tuple[tuple[str, Any], ...] | None = None
+    backend: str = "process"
+    ray_address: str = "auto"
+    episode_timeout_s: float | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -105,6 +117,10 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.video_episodes must be >= 0, got {self.video_episodes}")
         if self.n_action_steps is not None and self.n_action_steps < 1:
             raise ValueError(f"EvalConfig.n_action_steps must be at least 1, got {self.n_action_steps}")
+        if self.backend not in ("process", "ray"):
+            raise ValueError(f"EvalConfig.backend must be 'process' or 'ray', got {self.backend!r}")
+        if self.episode_timeout_s is not None and not self.episode_timeout_s > 0:
+            raise ValueError(f"EvalConfig.episode_timeout_s must be > 0 or None, got {self.episode_timeout_s}")
         for pair in self.corrupt:
             if len(pair) != 2 or pair[1] not in _CORRUPT_MODES:
                 raise ValueError(f"EvalConfig.corrupt entries must be (modality, 'zero'|'noise'), got {pair!r}")
@@ -247,6 +263,15 @@ def _init_worker(spec: dict[str, Any]) -> None:
     _STATE.update(spec=spec, policy=policy, info=info, env=env)
 
 
+def _ray_episode(spec: dict[str, Any], job: tuple[int, int, bool]) -> dict[str, Any]:
+    """A Ray task: one episode; the policy and env are loaded once per worker process."""
+    if _STATE.get("spec") != spec:
+        if "env" in _STATE:
+            _STATE["env"].close()
+        _init_worker(spec)
+    return _episode(job)
+
+
 def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
     """Run episode ``e`` of evaluation seed ``s`` (optionally recording a video)."""
     from tacbench.evaluation.video import compose_frame, write_video
@@ -283,6 +308,85 @@ def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
 
 
 # -------------------------------------------------------------------------------------------
+# Backends: generators of episode results in job order
+
+
+def _timeout_error(job, timeout) -> RuntimeError:
+    s, e, _ = job
+    return RuntimeError(f"evaluation episode {e} of seed {s} (env seed {eval_env_seed(s, e)}) ran longer than "
+                        f"{timeout:g} s; stopped (raise EvalConfig.episode_timeout_s / --timeout)")
+
+
+def _run_processes(cfg: EvalConfig, spec: dict[str, Any], jobs: list):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import TimeoutError as FutureTimeout
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                               initargs=(spec,))
+    try:
+        # Workers are spawned while jobs are submitted: one BLAS thread each unless the user chose.
+        added = [k for k in _THREAD_VARS if k not in os.environ]
+        os.environ.update({k: "1" for k in added})
+        try:
+            futures = [pool.submit(_episode, job) for job in jobs]
+        finally:
+            for k in added:
+                os.environ.pop(k, None)
+        for job, fut in zip(jobs, futures):
+            # Earlier jobs are done, so this one is running: the wait bounds its run time.
+            try:
+                yield fut.result(timeout=cfg.episode_timeout_s)
+            except BrokenProcessPool as err:
+                raise RuntimeError(f"an evaluation worker process died ({err}); rerun to retry") from None
+            except FutureTimeout:
+                for proc in list(getattr(pool, "_processes", {}).values()):  # a hung worker never returns
+                    proc.kill()
+                raise _timeout_error(job, cfg.episode_timeout_s) from None
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_ray(cfg: EvalConfig, spec: dict[str, Any], jobs: list):
+    from tacbench._ray import connect
+
+    ray, owns = connect(cfg.ray_address, cfg.workers, "the Ray evaluation backend")
+    env_vars = {k: os.environ.get(k, "1") for k in _THREAD_VARS}
+    fn = ray.remote(num_cpus=1, max_retries=0, runtime_env={"env_vars": env_vars})(_ray_episode)
+    spec_ref = ray.put(spec)
+    inflight: dict[Any, tuple[int, float]] = {}  # ref -> (job index, submit time)
+    done: dict[int, dict[str, Any]] = {}
+    nxt = emitted = 0
+    try:
+        while emitted < len(jobs):
+            while nxt < len(jobs) and len(inflight) < cfg.workers:
+                inflight[fn.remote(spec_ref, jobs[nxt])] = (nxt, time.monotonic())
+                nxt += 1
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
+            for ref in ready:
+                i, _t = inflight.pop(ref)
+                try:
+                    done[i] = ray.get(ref)
+                except Exception as err:  # noqa: BLE001  (RayTaskError, WorkerCrashedError, ...)
+                    raise RuntimeError(f"evaluation episode {jobs[i][1]} of seed {jobs[i][0]} failed in Ray: "
+                                       f"{type(err).__name__}: {err}") from None
+            if cfg.episode_timeout_s is not None:
+                now = time.monotonic()
+                for ref, (i, t) in list(inflight.items()):
+                    if now - t > cfg.episode_timeout_s:
+                        raise _timeout_error(jobs[i], cfg.episode_timeout_s)
+            while emitted in done:
+                yield done.pop(emitted)
+                emitted += 1
+    finally:
+        for ref in inflight:
+            ray.cancel(ref, force=True)
+        if owns:
+            ray.shutdown()
+
+
+# -------------------------------------------------------------------------------------------
 # The driver
 
 
@@ -299,33 +403,16 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
                                  "n_action_steps", "corrupt", "video_dir")}
     jobs = [(s, e, e < cfg.video_episodes) for s in range(cfg.seeds) for e in range(cfg.episodes)]
     t0 = time.perf_counter()
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures.process import BrokenProcessPool
-
     episodes: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=f"eval {res['label']} on {res['task']}/{res['sensor']}", unit="ep") if tqdm else None
-    pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                               initargs=(spec,))
     try:
-        # Workers are spawned while jobs are submitted: one BLAS thread each unless the user chose.
-        added = [k for k in _THREAD_VARS if k not in os.environ]
-        os.environ.update({k: "1" for k in added})
-        try:
-            futures = [pool.submit(_episode, job) for job in jobs]
-        finally:
-            for k in added:
-                os.environ.pop(k, None)
-        for fut in futures:  # in job order
-            try:
-                episodes.append(fut.result())
-            except BrokenProcessPool as err:
-                raise RuntimeError(f"an evaluation worker process died ({err}); rerun to retry") from None
+        run_jobs = _run_ray if cfg.backend == "ray" else _run_processes
+        for ep in run_jobs(cfg, spec, jobs):  # in job order
+            episodes.append(ep)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([x['success'] for x in episodes]):.0%}", refresh=False)
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
         if bar is not None:
             bar.close()
 
@@ -338,7 +425,7 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
         "task": res["task"], "sensor": res["sensor"], "policy": res["policy"], "label": res["label"],
         "run": res["run"], "checkpoint_step": res["checkpoint_step"], "env_options": res["env_options"],
         "corrupt": res["corrupt"], "n_action_steps": res["n_action_steps"], "max_steps": res["max_steps"],
-        "episodes_per_seed": cfg.episodes, "seeds": cfg.seeds, "workers": cfg.workers,
+        "episodes_per_seed": cfg.episodes, "seeds": cfg.seeds, "workers": cfg.workers, "backend": cfg.backend,
         "success_at_end": seed_stats([float(np.mean([ep["success"] for ep in eps])) for eps in by_seed]),
         "success_ever": seed_stats([float(np.mean([ep["success_ever"] for ep in eps])) for eps in by_seed]),
         "mean_episode_length": float(np.mean([ep["steps"] for ep in episodes])),
