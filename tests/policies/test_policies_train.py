@@ -116,3 +116,36 @@ def test_cp_router_only_retraining_keeps_experts(tiny_store, tmp_path):
     after = load_file(latest_checkpoint(tmp_path / "router") / "model.safetensors")
     assert all(torch.equal(before[k], after[k]) for k in before if not k.startswith("router."))
     assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("router."))
+
+
+@pytest.mark.parametrize("policy", ["cp"])
+def test_torchrun_two_processes_train_the_same_weights_as_one(tiny_store, tmp_path, policy):
+    """Data parallelism (DDP over Gloo on loopback): 2 ranks x 4 samples give the weights of one
+    process with the global batch of 8, and only rank 0 writes the run."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from safetensors.torch import load_file
+
+    script = Path(__file__).with_name("ddp_train.py")
+    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "MASTER_ADDR": "127.0.0.1", "OMP_NUM_THREADS": "1"}
+    one = subprocess.run([sys.executable, str(script), str(tiny_store), str(tmp_path / "one"), policy],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0, one.stderr[-3000:]
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
+                          str(script), str(tiny_store), str(tmp_path / "two"), policy],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert two.returncode == 0, two.stderr[-3000:]
+    assert "world_size 2 rank 0" in two.stdout and "world_size 2 rank 1" in two.stdout
+    a = load_file(str(latest_checkpoint(tmp_path / "one") / "model.safetensors"))
+    b = load_file(str(latest_checkpoint(tmp_path / "two") / "model.safetensors"))
+    assert a.keys() == b.keys()
+    moved = max(float((a[k] - load_file(str(tmp_path / "one" / "checkpoints" / "step_0000002" / "model.safetensors"))[k])
+                      .abs().max()) for k in a)
+    assert moved > 1e-4  # the weights changed between steps 2 and 4 ...
+    for k in a:  # ... identically in both runs
+        torch.testing.assert_close(a[k], b[k], atol=2e-5, rtol=1e-4)
+    rows = list(csv.DictReader((tmp_path / "two" / "loss.csv").open()))
+    assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]

@@ -54,11 +54,20 @@ class DiffusionPolicy(nn.Module):
     def denoise(self, x: torch.Tensor, t: torch.Tensor, cond: Any) -> torch.Tensor:
         raise NotImplementedError
 
-    def loss(self, batch: Mapping[str, Any], generator: torch.Generator | None = None) -> torch.Tensor:
-        """Noise-prediction MSE at uniformly drawn diffusion steps."""
+    def loss(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
+             shard: tuple[int, int] = (0, 1)) -> torch.Tensor:
+        """Noise-prediction MSE at uniformly drawn diffusion steps.
+
+        ``shard = (rank, world)``: ``batch`` is slice ``rank`` of a global batch split in
+        ``world`` equal parts (data-parallel training); the noise and diffusion steps are drawn
+        for the global batch and sliced, so every rank draws the same numbers and the averaged
+        gradient equals the one-process gradient of the global batch."""
         a = batch["action"]
-        noise = torch.randn(a.shape, generator=generator, device=a.device, dtype=a.dtype)
-        t = torch.randint(0, self.cfg.train_steps, (a.shape[0],), generator=generator, device=a.device)
+        rank, world = shard
+        b = a.shape[0]
+        noise = torch.randn((b * world, *a.shape[1:]), generator=generator, device=a.device, dtype=a.dtype)
+        t = torch.randint(0, self.cfg.train_steps, (b * world,), generator=generator, device=a.device)
+        noise, t = noise[rank * b : (rank + 1) * b], t[rank * b : (rank + 1) * b]
         pred = self.denoise(add_noise(self.abar, a, noise, t), t, self.condition(batch["obs"]))
         return nn.functional.mse_loss(pred, noise)
 

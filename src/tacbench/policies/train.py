@@ -11,6 +11,13 @@ A run directory holds::
     RUN/loss.png                       when matplotlib is installed
     RUN/checkpoints/step_0000100/      model.safetensors, ema.safetensors, state.pt
     RUN/checkpoints/latest             name of the newest complete checkpoint
+
+Several GPUs (or CPU processes): ``torchrun --nproc-per-node N -m tacbench train ...``.
+Under torchrun (``WORLD_SIZE`` > 1) the run is data-parallel with PyTorch DDP (NCCL on CUDA,
+Gloo on CPU): ``batch_size`` is the global batch, split in equal slices over the ranks; every
+rank draws the same diffusion noise for the global batch (``shard`` in the policy's loss), so N
+processes train the same weights as one process (up to float summation order), a run resumes
+under any number of processes, and only rank 0 writes the run directory.
 """
 
 from __future__ import annotations
@@ -151,7 +158,32 @@ def _resolved(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
-def _device(name: str) -> torch.device:
+def _distributed() -> tuple[int, int, int]:
+    """(rank, world size, local rank) from torchrun's environment; joins the process group."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, 0
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0"))
+
+
+class _Loss(torch.nn.Module):
+    """The policy's loss as ``forward`` (what DDP wraps)."""
+
+    def __init__(self, policy: torch.nn.Module):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, batch, generator, shard):
+        return self.policy.loss(batch, generator=generator, shard=shard)
+
+
+def _device(name: str, local_rank: int = 0) -> torch.device:
+    if name == "auto" and local_rank:
+        return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
@@ -198,12 +230,16 @@ def batch_indices(n: int, batch_size: int, seed: int, step: int) -> list[int]:
 
 
 class _StepSampler:
-    def __init__(self, n: int, cfg: TrainConfig, start: int, stop: int):
+    """Batches of steps [start, stop); under data parallelism, this rank's slice of each."""
+
+    def __init__(self, n: int, cfg: TrainConfig, start: int, stop: int, rank: int = 0, world: int = 1):
         self.n, self.cfg, self.start, self.stop = n, cfg, start, stop
+        self.rank, self.world = rank, world
 
     def __iter__(self):
+        per = self.cfg.batch_size // self.world
         for s in range(self.start, self.stop):
-            yield batch_indices(self.n, self.cfg.batch_size, self.cfg.seed, s)
+            yield batch_indices(self.n, self.cfg.batch_size, self.cfg.seed, s)[self.rank * per : (self.rank + 1) * per]
 
     def __len__(self):
         return self.stop - self.start
@@ -325,7 +361,13 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         raise ValueError(f"steps must be >= 1, got {cfg.steps}")
     stop = cfg.steps if cfg.stop_at is None else min(cfg.stop_at, cfg.steps)
     run_dir = Path(cfg.out)
-    device = _device(cfg.device)
+    rank, world, local_rank = _distributed()
+    if cfg.batch_size % world:
+        raise ValueError(f"batch_size {cfg.batch_size} must divide evenly over {world} processes")
+    lead = rank == 0
+    device = _device(cfg.device, local_rank)
+    if device.type == "cuda" and world > 1:
+        torch.cuda.set_device(device)
     ds = _dataset(cfg)
     spec, normalizer = ds.feature_spec, ds.normalizer
 
@@ -356,33 +398,44 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         sched.lr_lambdas = [lambda s: lr_factor(s, cfg.warmup_steps, cfg.steps)]
         gen.set_state(state["generator"].cpu())
         start = int(state["step"])
-    run_dir.mkdir(parents=True, exist_ok=True)
     info = {"train": config_to_dict(cfg), "policy": cfg.policy, "feature_spec": spec.to_dict(),
             "normalizer": normalizer.to_dict(), "dataset": {"path": str(cfg.data), "samples": len(ds),
                                                             "episodes": len(ds.records)}}
-    (run_dir / CONFIG_FILE).write_text(json.dumps(info, indent=2))
+    if lead:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / CONFIG_FILE).write_text(json.dumps(info, indent=2))
+    loss_fn = _Loss(policy)
+    if world > 1:
+        import torch.distributed as dist
+
+        loss_fn = torch.nn.parallel.DistributedDataParallel(
+            loss_fn, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True)
 
     rows = _read_csv(run_dir / "loss.csv", start)
-    loader = torch.utils.data.DataLoader(ds, batch_sampler=_StepSampler(len(ds), cfg, start, stop),
+    loader = torch.utils.data.DataLoader(ds, batch_sampler=_StepSampler(len(ds), cfg, start, stop, rank, world),
                                          num_workers=cfg.num_workers, collate_fn=_collate(),
                                          pin_memory=device.type == "cuda")
     bar = None
-    if cfg.progress:
+    if cfg.progress and lead:
         tqdm = require("tqdm", "the training progress bar").tqdm
         bar = tqdm(total=stop, initial=start, desc=f"train {cfg.policy}", unit="step", dynamic_ncols=True)
     t0, recent = time.perf_counter(), []
     step = start
     policy.train()
     for batch in loader:
-        loss = policy.loss(_to(batch, device), generator=gen)
+        loss = loss_fn(_to(batch, device), gen, (rank, world))
         opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward()  # (DDP averages the gradients over the ranks here)
         grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
         opt.step()
         sched.step()
         _ema_update(ema, policy, min(cfg.ema_decay, (1 + step) / (10 + step)))
         step += 1
-        recent.append(float(loss.detach()))
+        logged = loss.detach()
+        if world > 1:
+            dist.all_reduce(logged)
+            logged = logged / world
+        recent.append(float(logged))
         rate = (step - start) / max(time.perf_counter() - t0, 1e-9)
         if step % cfg.log_every == 0 or step == stop:
             rows.append({"step": step, "loss": sum(recent) / len(recent), "lr": sched.get_last_lr()[0],
@@ -391,20 +444,24 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         if bar is not None:
             bar.update(1)
             bar.set_postfix(loss=f"{float(loss):.4f}", steps_s=f"{rate:.2f}")
-        if step % cfg.checkpoint_every == 0 or step == stop:
+        if lead and (step % cfg.checkpoint_every == 0 or step == stop):
             _save_checkpoint(run_dir, step, policy, ema, opt, sched, gen)
             _write_csv(run_dir / "loss.csv", rows)
     if bar is not None:
         bar.close()
-    if step == start and resume_from is None:
-        _save_checkpoint(run_dir, step, policy, ema, opt, sched, gen)
-    _write_csv(run_dir / "loss.csv", rows)
-    plotted = _write_plot(run_dir, rows) if rows else False
+    plotted = False
+    if lead:
+        if step == start and resume_from is None:
+            _save_checkpoint(run_dir, step, policy, ema, opt, sched, gen)
+        _write_csv(run_dir / "loss.csv", rows)
+        plotted = _write_plot(run_dir, rows) if rows else False
+    if world > 1:
+        dist.barrier()  # the checkpoint is written before any rank returns
     wall = time.perf_counter() - t0
     return {"run": str(run_dir), "policy": cfg.policy, "preset": cfg.preset, "start_step": start, "step": step,
             "loss_first": rows[0]["loss"] if rows else None, "loss_last": rows[-1]["loss"] if rows else None,
             "steps_per_s": (step - start) / wall if wall > 0 and step > start else None, "wall_s": wall,
-            "device": str(device), "plot": plotted,
+            "device": str(device), "plot": plotted, "world_size": world, "rank": rank,
             "parameters": sum(p.numel() for p in policy.parameters())}
 
 
