@@ -1,0 +1,162 @@
+"""Bulb assembly: expert, reward, reset ranges, and the physics of the detent socket."""
+
+import numpy as np
+import pytest
+
+import tacbench
+from tacbench.tasks.base import quat_yaw, set_free_body
+
+
+def run_expert(env, seed, track=False):
+    """Last info, rewards, phases visited, deepest interpenetration [m] of (rigid-rigid, pads)."""
+    env.reset(seed=seed)
+    rewards, phases, deepest, info = [], [], [0.0, 0.0], {}
+    pads = set(env.task._pads)
+    for _ in range(env.max_episode_steps):
+        _, r, term, trunc, info = env.step(env.expert_action())
+        rewards.append(r)
+        phases.append(env.task.expert_phase)
+        if track:
+            c = env.world.data.contact
+            for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
+                k = int(g1 in pads or g2 in pads)
+                deepest[k] = max(deepest[k], float(-dist))
+        if term or trunc or info["sim_unstable"]:
+            break
+    return info, np.array(rewards), phases, deepest
+
+
+def spearman_with_time(x):
+    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
+    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+
+
+def depth(env):
+    return float(-env.task._tip_in_socket(env.world)[2])
+
+
+def free_bulb_env(seed=0):
+    """An env whose hand has let go and moved 10 cm up, out of the way of the bulb."""
+    env = tacbench.make("bulb_assembly", observe_rgb=False)
+    env.reset(seed=seed)
+    for _ in range(10):
+        env.step(np.array([0, 0, 1.0, 0, 0, 0, -1.0]))
+    return env
+
+
+def place_bulb(env, depth_below_mouth):
+    """Put the bulb upright on the bore axis with its bottom ``depth_below_mouth`` [m] down."""
+    t, w = env.task, env.world
+    spos, squat = t._socket_pose(w)
+    set_free_body(w, t._plug_joint, spos - np.array([0, 0, depth_below_mouth]), squat)
+    w.forward()
+
+
+def hold(env, steps, force_z=0.0):
+    w, t = env.world, env.task
+    for _ in range(steps):
+        w.data.xfrc_applied[t._plug_body, 2] = force_z
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
+    w.data.xfrc_applied[t._plug_body] = 0.0
+    return info
+
+
+def test_expert_seats_releases_and_reward_rises():
+    env = tacbench.make("bulb_assembly", observe_rgb=False, terminate_on_success=True)
+    info, rewards, phases, deepest = run_expert(env, seed=0, track=True)
+    assert info["success"] and not info["sim_unstable"]
+    assert {"align", "insert", "seat", "release"} <= set(phases)
+    assert info["insertion_depth"] >= env.task.SUCCESS_DEPTH and not info["plug_in_hand"]
+    assert spearman_with_time(rewards) > 0.8
+    assert rewards[-1] == 8.0
+    # Rigid parts (base, sleeve, detent balls, floor) interpenetrate by less than 0.5 mm; the
+    # compliant pads by less than 3 mm.
+    assert deepest[0] < 5e-4
+    assert deepest[1] < 3e-3
+
+
+def test_reset_distribution_in_documented_ranges():
+    env = tacbench.make("bulb_assembly", observe_rgb=False)
+    t = env.task
+    m = env.world.model
+    robot = {g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(("panda", "finger", "pad"))}
+    others = robot - set(t._pads)
+    for seed in range(10):
+        env.reset(seed=seed)
+        pos, quat = t._socket_pose(env.world)
+        assert t.SOCKET_X[0] <= pos[0] <= t.SOCKET_X[1] and t.SOCKET_Y[0] <= pos[1] <= t.SOCKET_Y[1]
+        assert t.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= t.SOCKET_YAW[1] + 1e-9
+        inhand = t.get_state()["inhand"]
+        assert t.INHAND_TILT[0] <= inhand["tilt"] <= t.INHAND_TILT[1]
+        assert t.INHAND_X[0] <= inhand["x"] <= t.INHAND_X[1]
+        assert t.INHAND_GAP[0] <= inhand["gap"] <= t.INHAND_GAP[1]
+        # The sampled tilt is the bulb's actual tilt from the hand axis (after settling).
+        rot = env.world.data.xmat[t._plug_body].reshape(3, 3)
+        hand_z = env.world.data.site_xmat[env.world.tcp_id].reshape(3, 3)[:, 2]
+        tilt = np.arccos(np.clip(-rot[:, 2] @ hand_z, -1, 1))
+        assert abs(tilt - inhand["tilt"]) < 0.01
+        # Held by the pads only (the glass is clear of the palm and the fingers' frames).
+        pairs = env.world.contact_pairs()
+        assert not any((min(a, b), max(a, b)) in pairs for a in t._plug_geoms for b in others)
+        m_now = t.evaluate(env.world)
+        assert m_now["plug_in_hand"] and not m_now["success"] and m_now["insertion_depth"] < -0.02
+
+
+def test_bulb_does_not_drop_in_under_its_weight():
+    """Set on the mouth, upright and on the axis, the bulb stops on the detent balls, and a 5 N
+    push does not get it past them."""
+    env = free_bulb_env()
+    place_bulb(env, -0.001)
+    info = hold(env, 40)
+    assert 0.0 < depth(env) < env.task.BALL_DEPTH
+    assert not info["seated"] and not info["success_now"]
+    hold(env, 20, force_z=-5.0)
+    assert depth(env) < env.task.BALL_DEPTH
+
+
+def test_seated_bulb_is_held_by_the_detents():
+    """Seated, the detents press the bulb onto the floor and keep it there against a 3 N pull
+    (about 8 times its weight); released from the hand, it counts as success."""
+    env = free_bulb_env()
+    place_bulb(env, env.task.SOCKET_DEPTH)
+    info = hold(env, 10)
+    assert info["seated"] and info["success_now"]
+    info = hold(env, 20, force_z=3.0)
+    assert info["seated"]
+    assert abs(depth(env) - env.task.SOCKET_DEPTH) < 3e-4
+
+
+def test_success_needs_the_gripper_to_let_go():
+    env = tacbench.make("bulb_assembly", observe_rgb=False)
+    env.reset(seed=1)
+    for _ in range(env.max_episode_steps):
+        if env.task.expert_phase == "release":
+            break
+        env.step(env.expert_action())
+    assert env.task.expert_phase == "release"
+    for _ in range(15):  # keep holding the seated bulb instead of opening
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+        assert info["seated"] and info["plug_in_hand"] and not info["success_now"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sensor", ["none", "flexitac"])
+def test_expert_success_rate_50_seeds(sensor):
+    env = tacbench.make("bulb_assembly", sensor=sensor, observe_rgb=False, terminate_on_success=True)
+    wins, deepest = 0, [0.0, 0.0]
+    for seed in range(50):
+        info, _, _, deep = run_expert(env, seed, track=True)
+        wins += info["success"]
+        deepest = [max(a, b) for a, b in zip(deepest, deep)]
+    assert wins >= 45, f"bulb_assembly/{sensor}: expert succeeded on {wins}/50 seeds"
+    assert deepest[0] < 5e-4 and deepest[1] < 3e-3, deepest
+
+
+@pytest.mark.slow
+def test_expert_without_touch_cannot_correct_the_tilt():
+    """Assuming the nominal grasp (what the camera can tell, since the fingers hide the glass),
+    the same expert leaves most bulbs jammed or crooked."""
+    env = tacbench.make("bulb_assembly", observe_rgb=False, terminate_on_success=True)
+    env.task.privileged_inhand = False
+    wins = sum(run_expert(env, seed)[0]["success"] for seed in range(20))
+    assert wins <= 6, f"camera-only expert succeeded on {wins}/20"
