@@ -76,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_parsers(sub)
     add_policy_parsers(sub)
     add_eval_parsers(sub)
+    from tacbench.worldmodels.cli import add_parsers as add_wm_parsers
+
+    add_wm_parsers(sub)
     return parser
 
 

@@ -46,9 +46,21 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from tacbench.evaluation.report import report
+    from tacbench.evaluation.report import (
+        PROTOCOL,
+        WM_PROTOCOL,
+        load_results,
+        report,
+        wm_report,
+    )
 
-    md, csv_text = report(args.results)
+    policy = load_results(args.results, (PROTOCOL,), strict=False)
+    worldmodels = load_results(args.results, (WM_PROTOCOL,), strict=False)
+    if not policy and not worldmodels:
+        load_results(args.results, (PROTOCOL, WM_PROTOCOL))  # raises the clear error
+    parts = [fn(args.results, res) for fn, res in ((report, policy), (wm_report, worldmodels)) if res]
+    md = "\n".join(p[0] for p in parts)
+    csv_text = "\n".join(p[1] for p in parts)
     for path, text in ((args.out_md, md), (args.out_csv, csv_text)):
         if path:
             Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -83,7 +95,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_eval)
 
-    p = sub.add_parser("report", help="evaluation results -> Table 2 (tasks x architectures), Markdown and CSV")
+    p = sub.add_parser("report", help="results -> Table 2 (policies: tasks x architectures) and Tables 3-5 (world models), Markdown and CSV")
     p.add_argument("results", nargs="+", help="results JSON files or directories holding them")
     p.add_argument("--out-md", default=None, help="write the Markdown table here")
     p.add_argument("--out-csv", default=None, help="write the CSV table here")

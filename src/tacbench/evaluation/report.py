@@ -17,10 +17,16 @@ from typing import Any
 
 from tacbench.evaluation.policy_eval import PROTOCOL
 
+WM_PROTOCOL = "tacbench-wm-v1"  # tacbench.worldmodels.protocol.PROTOCOL (not imported: needs torch)
+_KNOWN = (PROTOCOL, WM_PROTOCOL)
+WM_ORDER = ("visual_only", "vt_concat", "vt_crossattn")
+
 TASK_CATEGORIES: dict[str, list[str]] = {
-    "occlusion": ["blind_insertion"],
-    "force-critical": ["stack_cube", "peg_insertion", "usb_insertion", "plug_insertion"],
-    "in-hand": [],
+    "occlusion": ["blind_insertion", "object_search"],
+    "force-critical": ["stack_cube", "peg_insertion", "usb_insertion", "plug_insertion", "screw_nut_bolt",
+                       "gears_assembly", "bulb_assembly", "ball_classification", "sliding_door_open",
+                       "pulling_door_open", "hinge_door_open"],
+    "in-hand": ["test_tube_arrangement"],
 }
 OTHER = "other"
 ARCH_ORDER = ("transformer", "early_fusion", "cp", "cma")
@@ -48,9 +54,10 @@ def _files(paths: str | Path | Iterable[str | Path]) -> list[Path]:
     return files
 
 
-def load_results(paths: str | Path | Iterable[str | Path]) -> list[dict[str, Any]]:
-    """Evaluation results from JSON files and directories (searched recursively; JSON files
-    that are not evaluation results are skipped in directories, refused when named)."""
+def load_results(paths: str | Path | Iterable[str | Path], protocols: tuple[str, ...] = (PROTOCOL,),
+                 strict: bool = True) -> list[dict[str, Any]]:
+    """Results of ``protocols`` from JSON files and directories (searched recursively; other
+    JSON files are skipped in directories and, with ``strict``, refused when named)."""
     given = {Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)}
     out = []
     for f in _files(paths):
@@ -60,14 +67,14 @@ def load_results(paths: str | Path | Iterable[str | Path]) -> list[dict[str, Any
             if f in given:
                 raise ValueError(f"{f} is not a readable results JSON: {err}") from None
             continue
-        if not isinstance(data, dict) or data.get("protocol") != PROTOCOL:
-            if f in given:
-                raise ValueError(f"{f} is not a {PROTOCOL} evaluation results file")
+        if not isinstance(data, dict) or data.get("protocol") not in protocols:
+            if f in given and strict and not (isinstance(data, dict) and data.get("protocol") in _KNOWN):
+                raise ValueError(f"{f} is not a {' or '.join(protocols)} results file")
             continue
         data["_path"] = str(f)
         out.append(data)
-    if not out:
-        raise ValueError(f"no evaluation results found in {', '.join(map(str, sorted(given)))}")
+    if not out and strict:
+        raise ValueError(f"no {' or '.join(protocols)} results found in {', '.join(map(str, sorted(given)))}")
     return out
 
 
@@ -108,10 +115,10 @@ def _cell(r: dict[str, Any] | None) -> str:
     return f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}"
 
 
-def report(paths: str | Path | Iterable[str | Path]) -> tuple[str, str]:
+def report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
     """(Markdown, CSV) of the results in ``paths`` (files and/or directories) in the Table 2
     layout: success-at-end mean ± std over seeds, percent."""
-    results = load_results(paths)
+    results = load_results(paths) if results is None else results
     rows, archs, cells = table(results)
     n_seeds = sorted({r["seeds"] for r in results})
     n_eps = sorted({r["episodes_per_seed"] for r in results})
@@ -135,4 +142,66 @@ def report(paths: str | Path | Iterable[str | Path]) -> tuple[str, str]:
             vals += ["", ""] if r is None else [f"{100 * r['success_at_end']['mean']:.2f}",
                                                 f"{100 * r['success_at_end']['std']:.2f}"]
         w.writerow([cat, name] + vals)
+    return "\n".join(md) + "\n", buf.getvalue()
+
+
+# --------------------------------------------------------------------------------------------
+# Tables 3-5: world models
+
+
+def _num(x: float | None, fmt: str = "{:.1f}") -> str:
+    return MISSING if x is None else fmt.format(x)
+
+
+def _pct(block: dict[str, Any] | None) -> str:
+    return MISSING if not block else f"{100 * block['mean']:.1f} ± {100 * block['std']:.1f}"
+
+
+def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
+    """(Markdown, CSV) of world-model results (``tacbench wm eval``): Table 3 (models x FVD,
+    tactile FD, CLRS, R, averaged over tasks), Table 4 (CLRS per task), Table 5 (R per task)."""
+    results = load_results(paths, (WM_PROTOCOL,)) if results is None else results
+    cells: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in results:
+        key = (r["model"], f"{r['task']} / {r['sensor']}")
+        if key in cells:
+            raise ValueError(f"two results for {key[0]} on {key[1]}: {cells[key]['_path']} and {r['_path']}")
+        cells[key] = r
+    models = sorted({m for m, _ in cells}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
+    tasks = sorted({t for _, t in cells})
+
+    def mean_of(model: str, get) -> float | None:
+        vals = [get(cells[model, t]) for t in tasks if (model, t) in cells]
+        vals = [v for v in vals if v is not None]
+        return sum(vals) / len(vals) if vals else None
+
+    clrs = lambda r: r["clrs"]["mean"] if r.get("clrs") else None
+    gain = lambda r: r.get("reachability_gain")
+    md = ["Table 3: world models (means over the tasks evaluated: " + ", ".join(tasks) + "). FVD and tactile FD "
+          "lower is better; CLRS and R (reachability gain) in % points, higher is better.", "",
+          "| model | FVD ↓ | tactile FD ↓ | CLRS % ↑ | R ↑ |", "|---|---|---|---|---|"]
+    rows = []
+    for m in models:
+        f = mean_of(m, lambda r: r.get("fvd"))
+        tf = mean_of(m, lambda r: r.get("tactile_fd"))
+        c = mean_of(m, clrs)
+        g = mean_of(m, gain)
+        md.append(f"| {m} | {_num(f)} | {_num(tf, '{:.2f}')} | {_num(None if c is None else 100 * c)} | "
+                  f"{_num(None if g is None else 100 * g, '{:+.1f}')} |")
+        rows.append(["table3", m, "mean", f, tf, c, g])
+    for title, get, fmt in (("Table 4: CLRS per task, % (mean ± std over seeds).", lambda r: _pct(r.get("clrs")), None),
+                            ("Table 5: reachability gain R = S_opt - S_base per task, % points.",
+                             lambda r: MISSING if gain(r) is None else
+                             f"{100 * gain(r):+.1f} ({100 * r['reachability']['s_base']['mean']:.0f} → "
+                             f"{100 * r['reachability']['s_opt']['mean']:.0f})", None)):
+        md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+        for m in models:
+            md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
+    for (m, t), r in sorted(cells.items()):
+        rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r)])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["table", "model", "task", "fvd", "tactile_fd", "clrs", "reachability_gain"])
+    for row in rows:
+        w.writerow(["" if v is None else v for v in row])
     return "\n".join(md) + "\n", buf.getvalue()

@@ -74,6 +74,17 @@ def corrupt_obs(obs: Mapping[str, torch.Tensor], spec: FeatureSpec, corrupt: Map
     return out
 
 
+def _repeat(x, m: int):
+    """Repeat a conditioning structure (tensors in tuples, lists, dicts) ``m`` times along the batch."""
+    if isinstance(x, torch.Tensor):
+        return x.expand(m, *x.shape[1:]) if x.shape[0] == 1 else x.repeat_interleave(m, 0)
+    if isinstance(x, Mapping):
+        return {k: _repeat(v, m) for k, v in x.items()}
+    if isinstance(x, (tuple, list)):
+        return type(x)(_repeat(v, m) for v in x)
+    return x
+
+
 class PolicyRunner:
     """``reset()``, then ``act(obs) -> (A,)`` unnormalised action per env step."""
 
@@ -108,6 +119,29 @@ class PolicyRunner:
         if self.cfg.corrupt:
             obs = corrupt_obs(obs, self.spec, dict(self.cfg.corrupt), self.generator)
         return obs
+
+    def observe(self, obs: Mapping[str, np.ndarray]) -> None:
+        """Append an env observation to the history (``act`` does this itself)."""
+        missing = [k for k in self.spec.obs if k not in obs]
+        if missing:
+            raise KeyError(f"observation lacks {missing} that the policy was trained on")
+        self.history.append({k: frame_to_tensor(self.spec, self.normalizer, k, obs[k]) for k in self.spec.obs})
+
+    @torch.no_grad()
+    def sample_candidates(self, m: int) -> np.ndarray:
+        """``m`` action sequences sampled from the policy for the current history (call
+        ``observe`` first): the chunks' future parts, unnormalised, (m, Ta + o, A). The
+        observation is encoded once; only the DDIM noise differs between candidates."""
+        cond = self.policy.condition(self._obs_batch())
+        cond = _repeat(cond, m)
+        noise = torch.randn((m, self.policy.horizon, self.policy.action_dim), generator=self.generator,
+                            device=self.generator.device).to(self.device)
+        from tacbench.policies.diffusion import ddim_sample
+
+        p = self.policy
+        chunks = ddim_sample(p.abar, lambda x_, t_: p.denoise(x_, t_, cond), noise, p.cfg.infer_steps, p.cfg.eta,
+                             p.cfg.clip_sample, self.generator).cpu().numpy()
+        return self.normalizer.unnormalize("action", chunks)[:, self.first :]
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         missing = [k for k in self.spec.obs if k not in obs]

@@ -1,0 +1,1 @@
+"""World models and the physical-usefulness protocol (FVD, CLRS, reachability gain)."""
