@@ -74,7 +74,7 @@ def load_results(paths: str | Path | Iterable[str | Path], protocols: tuple[str,
         data["_path"] = str(f)
         out.append(data)
     if not out and strict:
-        raise ValueError(f"no {' or '.join(protocols)} results found in {', '.join(map(str, sorted(given)))}")
+        raise ValueError(f"no evaluation results ({' or '.join(protocols)}) found in {', '.join(map(str, sorted(given)))}")
     return out
 
 
