@@ -105,9 +105,11 @@ class CameraRenderer:
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._mjr)
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._buf = np.empty((height, width, 3), dtype=np.uint8)
-        # Free the GL resources on close(), garbage collection or interpreter exit (atexit runs
-        # finalizers while the OpenGL bindings still exist, unlike __del__ at shutdown).
+        # Free the GL resources on close() or garbage collection. Not at interpreter exit: the
+        # EGL display may already be terminated by then (mujoco.egl's own atexit hook), and the
+        # process's GL resources go with the process.
         self._finalizer = weakref.finalize(self, _free, self._mjr, self._ctx)
+        self._finalizer.atexit = False
 
     def render(self, data: mujoco.MjData, camera_id: int) -> np.ndarray:
         """Render camera ``camera_id`` for the current ``data``; returns a new (H, W, 3) uint8."""

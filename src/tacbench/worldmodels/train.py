@@ -96,9 +96,10 @@ class WMTrainConfig:
 
 
 def smoke(model: str = "vt_crossattn", data: str = "", out: str = "", **overrides) -> WMTrainConfig:
-    """CPU in minutes: 32x32 camera, 24x32 optical tactile, d=64, 2 layers, horizon 8, 1500 steps."""
+    """CPU in minutes: 32x32 camera, 24x32 optical tactile, d=64, 2 layers, horizon 8, 800 steps of
+    batch 16."""
     mc = model_config(model) if model == "idm" else model_config(model, d=64, n_layers=2, horizon=8)
-    cfg = WMTrainConfig(model=model, model_cfg=mc, data=data, out=out, preset="smoke", steps=1500, batch_size=32,
+    cfg = WMTrainConfig(model=model, model_cfg=mc, data=data, out=out, preset="smoke", steps=800, batch_size=16,
                         lr=1e-3, camera_size=(32, 32), tactile_size=(24, 32))
     return dataclasses.replace(cfg, **overrides)
 
