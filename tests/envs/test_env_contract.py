@@ -1,5 +1,8 @@
 """Contract tests over every registered task (and sensor): a new task is tested automatically."""
 
+import re
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -9,7 +12,21 @@ import tacbench
 from tacbench.envs import gym_id
 
 TASKS = tacbench.list_tasks()
-SENSORS = tacbench.list_sensors()
+SENSORS = tacbench.list_sensors()  # the three sensors and "none": every test below covers 14 x 4
+
+# The 14 tasks of the paper (shared/TASKS.md).
+PAPER_TASKS = ("stack_cube", "peg_insertion", "usb_insertion", "plug_insertion", "screw_nut_bolt", "gears_assembly",
+               "bulb_assembly", "ball_classification", "object_search", "blind_insertion", "test_tube_arrangement",
+               "sliding_door_open", "pulling_door_open", "hinge_door_open")
+
+
+def test_the_suite_is_the_14_tasks_of_the_paper():
+    assert sorted(TASKS) == sorted(PAPER_TASKS)
+    assert {"gelsight_r15", "gelsight_mini", "flexitac"} <= set(SENSORS)
+    spec = Path(__file__).resolve().parents[2].parent / "shared" / "TASKS.md"  # beside a checkout
+    if spec.exists():
+        names = re.findall(r"^\| `([a-z_]+)` \|", spec.read_text(), flags=re.M)
+        assert sorted(names) == sorted(PAPER_TASKS)
 
 
 @pytest.mark.parametrize("task", TASKS)
