@@ -16,7 +16,16 @@ import numpy as np
 
 from tacbench.sim import World
 from tacbench.sim.controller import quat_conj, quat_mul, rotvec_to_quat
-from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, pose_action, quat_yaw, yaw_quat
+from tacbench.tasks.base import (
+    Task,
+    geoms_touching,
+    gripper_down_quat,
+    place_in_grasp,
+    pose_action,
+    quat_yaw,
+    yaw_quat,
+)
+
 
 def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
@@ -128,17 +137,7 @@ class InsertionTask(Task):
         mujoco.mju_quat2Mat(rel_rot, rel_q)
         tip_in_hand = np.array([inhand_x, 0.0, 0.0]) + rel_rot.reshape(3, 3) @ np.array([0.0, 0.0, -grasp_z])
         pos, quat = _pose_mul(tcp_pos, tcp_quat, tip_in_hand, rel_q)
-        adr = world.model.jnt_qposadr[self._plug_joint]
-        d.qpos[adr : adr + 3] = pos
-        d.qpos[adr + 3 : adr + 7] = quat
-        d.qpos[world.finger_qpos] = self.GRASP_HALF_WIDTH - 0.0003
-        d.ctrl[world.gripper_ids] = 0.0
-        d.qvel[:] = 0.0
-        world.forward()
-        world.hold_current_pose()
-        for _ in range(self.SETTLE_STEPS):
-            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
-            world.step()
+        place_in_grasp(world, self._plug_joint, pos, quat, self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
 

@@ -128,6 +128,24 @@ def set_free_body(world: World, joint_id: int, pos, quat) -> None:
     d.qvel[dof : dof + 6] = 0.0
 
 
+def place_in_grasp(world: World, joint_id: int, pos, quat, half_width: float, settle_steps: int) -> None:
+    """Start an episode with a free body held in the hand: place it at (pos, quat), close the
+    fingers to ``half_width`` less 0.3 mm (a light initial squeeze), hold the arm's pose and let
+    the closed grip settle for ``settle_steps`` control steps."""
+    d = world.data
+    adr = world.model.jnt_qposadr[joint_id]
+    d.qpos[adr : adr + 3] = pos
+    d.qpos[adr + 3 : adr + 7] = quat
+    d.qpos[world.finger_qpos] = half_width - 0.0003
+    d.ctrl[world.gripper_ids] = 0.0
+    d.qvel[:] = 0.0
+    world.forward()
+    world.hold_current_pose()
+    for _ in range(settle_steps):
+        world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+        world.step()
+
+
 def geoms_touching(world: World, geom_a: int, geom_b: int) -> bool:
     """Whether the two geoms have an active contact."""
     return (min(geom_a, geom_b), max(geom_a, geom_b)) in world.contact_pairs()

@@ -12,6 +12,7 @@ from tacbench.tasks.base import pose_action, yaw_quat
 from tacbench.tasks.peg_insertion import PegInsertion
 from tacbench.tasks.registry import register_task
 
+
 @register_task
 class BlindInsertion(PegInsertion):
     """Locate the socket by contact and insert the peg, with no informative camera image.

@@ -10,7 +10,13 @@ import numpy as np
 from tacbench.sim import World
 from tacbench.sim.controller import quat_mul, rotvec_to_quat
 from tacbench.tasks._insertion import InsertionTask
-from tacbench.tasks.base import geoms_touching, gripper_down_quat, pose_action, yaw_quat
+from tacbench.tasks.base import (
+    geoms_touching,
+    gripper_down_quat,
+    place_in_grasp,
+    pose_action,
+    yaw_quat,
+)
 from tacbench.tasks.registry import register_task
 
 
@@ -238,17 +244,8 @@ class BulbAssembly(InsertionTask):
         world.solve_ik(tip_goal - _rot(hand_q) @ tip_in_hand, hand_q)
 
         tcp_pos, tcp_quat = world.ee_pose()
-        adr = world.model.jnt_qposadr[self._plug_joint]
-        d.qpos[adr : adr + 3] = tcp_pos + _rot(tcp_quat) @ tip_in_hand
-        d.qpos[adr + 3 : adr + 7] = quat_mul(tcp_quat, rel_q)
-        d.qpos[world.finger_qpos] = self.GRASP_HALF_WIDTH - 0.0003
-        d.ctrl[world.gripper_ids] = 0.0
-        d.qvel[:] = 0.0
-        world.forward()
-        world.hold_current_pose()
-        for _ in range(self.SETTLE_STEPS):
-            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
-            world.step()
+        place_in_grasp(world, self._plug_joint, tcp_pos + _rot(tcp_quat) @ tip_in_hand, quat_mul(tcp_quat, rel_q),
+                       self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"x": float(cx), "gap": float(gap), "z": float(cz), "tilt": float(tilt),
                         "tilt_dir": float(tilt_dir)}

@@ -13,6 +13,7 @@ from tacbench.tasks.base import (
     Task,
     geoms_touching,
     gripper_down_quat,
+    place_in_grasp,
     pose_action,
     quat_yaw,
     yaw_quat,
@@ -271,17 +272,7 @@ class GearsAssembly(Task):
         rel_q = quat_mul(np.array([0.0, 1.0, 0.0, 0.0]), yaw_quat(-gear_yaw_in_hand))
         rel_p = np.array([inhand_x, 0.0, grasp_z])
         pos, quat = _pose_mul(tcp_pos, tcp_quat, rel_p, rel_q)
-        adr = world.model.jnt_qposadr[self._gear_joint]
-        d.qpos[adr : adr + 3] = pos
-        d.qpos[adr + 3 : adr + 7] = quat
-        d.qpos[world.finger_qpos] = self.HUB_R - 0.0003
-        d.ctrl[world.gripper_ids] = 0.0
-        d.qvel[:] = 0.0
-        world.forward()
-        world.hold_current_pose()
-        for _ in range(self.SETTLE_STEPS):
-            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
-            world.step()
+        place_in_grasp(world, self._gear_joint, pos, quat, self.HUB_R, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"grasp_z": float(grasp_z), "x": float(inhand_x), "yaw": float(gear_yaw_in_hand)}
 

@@ -14,6 +14,7 @@ from tacbench.tasks.base import (
     Task,
     geoms_touching,
     gripper_down_quat,
+    place_in_grasp,
     pose_action,
     quat_yaw,
     yaw_quat,
@@ -256,17 +257,7 @@ class ScrewNutBolt(Task):
         tcp_pos, tcp_quat = world.ee_pose()
         rel_q = quat_mul(rotvec_to_quat(np.array([0.0, tilt, 0.0])), np.array([0.0, 1.0, 0.0, 0.0]))
         pos, quat = _pose_mul(tcp_pos, tcp_quat, np.array([inhand_x, 0.0, inhand_z]), rel_q)
-        adr = world.model.jnt_qposadr[self._nut_joint]
-        d.qpos[adr : adr + 3] = pos
-        d.qpos[adr + 3 : adr + 7] = quat
-        d.qpos[world.finger_qpos] = self.NUT_AF / 2 - 0.0003
-        d.ctrl[world.gripper_ids] = 0.0
-        d.qvel[:] = 0.0
-        world.forward()
-        world.hold_current_pose()
-        for _ in range(self.SETTLE_STEPS):
-            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
-            world.step()
+        place_in_grasp(world, self._nut_joint, pos, quat, self.NUT_AF / 2, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"x": float(inhand_x), "z": float(inhand_z), "tilt": float(tilt)}
 

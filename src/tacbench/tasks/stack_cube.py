@@ -21,6 +21,7 @@ from tacbench.tasks.base import (
 )
 from tacbench.tasks.registry import register_task
 
+
 @register_task
 class StackCube(Task):
     """Lift the red cube and stack it on the green cube.

@@ -14,6 +14,7 @@ from tacbench.tasks.base import (
     Task,
     geoms_touching,
     gripper_down_quat,
+    place_in_grasp,
     pose_action,
     yaw_quat,
 )
@@ -214,17 +215,7 @@ class TestTubeArrangement(Task):
         tcp_pos, tcp_quat = world.ee_pose()
         pos = tcp_pos + _rot(tcp_quat) @ bottom_h
         quat = quat_mul(tcp_quat, rel_q)
-        adr = world.model.jnt_qposadr[self._tube_joint]
-        d.qpos[adr : adr + 3] = pos
-        d.qpos[adr + 3 : adr + 7] = quat
-        d.qpos[world.finger_qpos] = self.TUBE_RADIUS - 0.0003
-        d.ctrl[world.gripper_ids] = 0.0
-        d.qvel[:] = 0.0
-        world.forward()
-        world.hold_current_pose()
-        for _ in range(self.SETTLE_STEPS):
-            world.apply_action(np.array([0, 0, 0, 0, 0, 0, 1.0]))
-            world.step()
+        place_in_grasp(world, self._tube_joint, pos, quat, self.TUBE_RADIUS, self.SETTLE_STEPS)
         self._inhand = {"angle": float(angle), "top": float(top)}
         self._start_q = hand_q.copy()
         self.reset_expert()
