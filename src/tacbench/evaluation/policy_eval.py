@@ -396,6 +396,7 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
         "success_at_end": seed_stats([float(np.mean([ep["success"] for ep in eps])) for eps in by_seed]),
         "success_ever": seed_stats([float(np.mean([ep["success_ever"] for ep in eps])) for eps in by_seed]),
         "mean_episode_length": float(np.mean([ep["steps"] for ep in episodes])),
+        "mean_return": float(np.mean([ep["return"] for ep in episodes])),
         "train_seed_overlap": sum(ep["env_seed"] in train_seeds for ep in episodes),
         "videos": [ep["video"] for ep in episodes if ep["video"]],
         "episodes": episodes,
