@@ -29,3 +29,16 @@ def test_demo_unknown_task(capsys):
 def test_demo_rejects_bad_steps(capsys):
     assert main(["demo", "--steps", "0", "--no-progress"]) == 2
     assert "max_steps" in capsys.readouterr().err
+
+
+def test_the_command_line_needs_no_optional_dependency_to_start():
+    """`pip install tacbench[viz]` must run `tacbench demo`: building the parser imports none of
+    the heavy extras (torch, zarr, ray)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from tacbench.cli.main import build_parser; build_parser(); "
+            "print(sorted(m for m in ('torch', 'zarr', 'ray') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

@@ -62,7 +62,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add `wm train` and `wm eval` to the `tacbench` subcommands."""
-    from tacbench.worldmodels.models import MODELS
+    from tacbench.worldmodels import MODELS
 
     wm = sub.add_parser("wm", help="world models: train, and evaluate (FVD, CLRS, reachability gain)")
     wsub = wm.add_subparsers(dest="wm_command", required=True)

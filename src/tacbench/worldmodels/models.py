@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 from tacbench._deps import require
 from tacbench.data.features import FeatureSpec
+from tacbench.worldmodels import MODELS, WORLD_MODELS
 
 torch = require("torch", "world models")
 nn = torch.nn
@@ -92,8 +93,6 @@ class IDMConfig:
     fusion: str = field(default="idm", repr=False)
 
 
-WORLD_MODELS: dict[str, str] = {"visual_only": "none", "vt_concat": "concat", "vt_crossattn": "crossattn"}
-MODELS = (*WORLD_MODELS, "idm")
 
 
 def model_config(name: str, **kw) -> WorldModelConfig | IDMConfig:
