@@ -12,8 +12,8 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("zarr")
 pytest.importorskip("safetensors")
 
-from tacbench.worldmodels.models import WORLD_MODELS, build, model_config  # noqa: E402
-from tacbench.worldmodels.train import WMTrainConfig, latest_checkpoint, load_model, run  # noqa: E402
+from tacbench.worldmodels.models import WORLD_MODELS, build, model_config
+from tacbench.worldmodels.train import WMTrainConfig, latest_checkpoint, load_model, run
 
 TINY = {"base_channels": 4, "latent_channels": 4, "d": 16, "n_layers": 1, "n_heads": 2, "horizon": 3}
 TINY_IDM = {"base_channels": 4, "d": 16, "k": 3, "hidden": 32}
@@ -118,7 +118,7 @@ def test_training_reduces_the_loss_and_resumes_exactly(store, tmp_path, name):
     b = load_file(str(latest_checkpoint(tmp_path / "b") / "model.safetensors"))
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
-    model, info = load_model(tmp_path / "a")
+    _model, info = load_model(tmp_path / "a")
     assert info["name"] == name and info["step"] == 6 and len(info["split"]["val"]) == 1
     with pytest.raises(ValueError, match="different configuration"):
         run(_cfg(store, tmp_path / "a", name, steps=6, lr=1e-2))
@@ -225,7 +225,7 @@ def test_wm_report_tables_3_to_5(tmp_path):
     from tacbench.evaluation.report import wm_report
 
     def result(model, task, fvd, clrs, base, opt):
-        st = lambda m: {"mean": m, "std": 0.0, "per_seed": [m], "ci95": None}  # noqa: E731
+        st = lambda m: {"mean": m, "std": 0.0, "per_seed": [m], "ci95": None}
         return {"protocol": "tacbench-wm-v1", "model": model, "task": task, "sensor": "flexitac", "fvd": fvd,
                 "tactile_fd": 1.5, "clrs": st(clrs), "reachability_gain": opt - base,
                 "reachability": {"s_base": st(base), "s_opt": st(opt)}}
@@ -241,3 +241,19 @@ def test_wm_report_tables_3_to_5(tmp_path):
     assert "Table 4" in md and "Table 5" in md and "+20.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
     assert csv_text.splitlines()[0] == "table,model,task,fvd,tactile_fd,clrs,reachability_gain"
+
+
+def test_idm_takes_the_current_touch_when_the_goal_has_none(trained):
+    """A visual_only world model imagines camera frames only: the IDM then reads the current
+    tactile frames as the goal's."""
+    import tacbench
+    from tacbench.worldmodels.protocol import frames_from_obs, idm_action
+
+    idm, info = load_model(trained[1])
+    env = tacbench.make("peg_insertion", sensor="flexitac", camera_size=(32, 32))
+    obs, _ = env.reset(seed=0)
+    full = frames_from_obs(obs, info["spec"], info["normalizer"])
+    camera_only = idm_action(idm, info, obs, {"rgb": full["rgb"]})
+    assert camera_only.shape == (7,) and np.all(np.isfinite(camera_only))
+    np.testing.assert_allclose(camera_only, idm_action(idm, info, obs, full), rtol=1e-6, atol=1e-6)
+    env.close()

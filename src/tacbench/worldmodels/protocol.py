@@ -176,11 +176,15 @@ class RandomGoals:
 
 def idm_action(idm, info, obs, goal, device="cpu") -> np.ndarray:
     """a_t = I(v_t, tau_t, v_g, tau_g) unnormalised; ``goal`` is an env observation dict or a
-    dict of model-layout tensors (an imagined goal)."""
+    dict of model-layout tensors (an imagined goal). Frames the goal lacks (the tactile ones of
+    a ``visual_only`` model) are taken from the current observation."""
     spec, norm = info["spec"], info["normalizer"]
     current = frames_from_obs(obs, spec, norm, device)
     if not isinstance(next(iter(goal.values())), torch.Tensor):
         goal = frames_from_obs(goal, spec, norm, device)
+    # A camera-only world model imagines no touch: the goal's tactile frames are then the
+    # current ones (no change of contact is asked for).
+    goal = {**{k: v for k, v in current.items() if k not in goal}, **goal}
     with torch.no_grad():
         chunk = idm(current, goal)[0].cpu().numpy()
     return norm.unnormalize("action", chunk)[0]
@@ -238,12 +242,20 @@ class ModelPredictor:
 
 
 class SimulatorPredictor:
-    """Oracle W_cond: the simulator itself, from the env's saved state (restored afterwards)."""
+    """Oracle W_cond: the simulator itself, from the env's saved state (restored afterwards).
 
-    def __init__(self, size: tuple[int, int] | None = None):
-        self.size = size
+    ``twin``: optionally a second env of the same task, sensor and options made with
+    ``observe_rgb=False``; the candidates are then simulated there from a copy of the env's
+    state and only each final camera frame is rendered (``twin.render()``), which skips the
+    camera on the intermediate steps and leaves the controlled env untouched. The frames are
+    the same as without a twin."""
+
+    def __init__(self, size: tuple[int, int] | None = None, twin=None):
+        self.size, self.twin = size, twin
 
     def __call__(self, env, obs, candidates: np.ndarray) -> np.ndarray:
+        if self.twin is not None:
+            return self._on_twin(env, candidates)
         base = env.unwrapped
         state = base.get_state()
         finals = []
@@ -258,6 +270,20 @@ class SimulatorPredictor:
                 base.set_state(state)
         finally:
             base.set_state(state)
+        return _to_unit(np.stack(finals), self.size)
+
+    def _on_twin(self, env, candidates: np.ndarray) -> np.ndarray:
+        twin, state = self.twin, env.unwrapped.get_state()
+        if twin.unwrapped.world.cfg.camera_size != env.unwrapped.world.cfg.camera_size:
+            raise ValueError("the twin env must render at the env's camera size")
+        finals = []
+        for seq in candidates:
+            twin.unwrapped.set_state(state)
+            for a in seq:
+                _, _, term, trunc, _ = twin.step(np.clip(a, env.action_space.low, env.action_space.high))
+                if term or trunc:
+                    break
+            finals.append(twin.render())
         return _to_unit(np.stack(finals), self.size)
 
 
