@@ -36,7 +36,7 @@ state the robot knows; the goal has none), an MLP to the normalised action chunk
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from tacbench._deps import require
 from tacbench.data.features import FeatureSpec
@@ -90,7 +90,6 @@ class IDMConfig:
     k: int = 8
     use_proprio: bool = True
     hidden: int = 256
-    fusion: str = field(default="idm", repr=False)
 
 
 

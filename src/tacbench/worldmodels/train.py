@@ -16,7 +16,6 @@ Run directory::
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import os
@@ -31,10 +30,14 @@ from tacbench._deps import require
 from tacbench.data.features import FeatureSpec
 from tacbench.data.stats import Normalizer
 from tacbench.policies.train import (
+    _device,
     _load_weights,
+    _read_csv,
     _save_weights,
+    _write_csv,
     _write_plot,
     batch_indices,
+    latest_checkpoint,
     lr_factor,
 )
 from tacbench.worldmodels.models import (
@@ -165,19 +168,8 @@ def valid_indices(ds) -> list[int]:
     return [i for i in range(len(ds)) if not ds.window(i)[3].any()]
 
 
-def _device(name: str):
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
-def latest_checkpoint(run: str | Path) -> Path | None:
-    ck = Path(run) / "checkpoints"
-    pointer = ck / "latest"
-    if not pointer.exists():
-        return None
-    path = ck / pointer.read_text().strip()
-    return path if (path / "state.pt").exists() else None
 
 
 def _save(run: Path, step: int, model, opt, sched) -> None:
@@ -196,14 +188,6 @@ def _save(run: Path, step: int, model, opt, sched) -> None:
     os.replace(ptr, ck / "latest")
 
 
-def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=["step", "loss", "lr", "grad_norm", "steps_per_s"])
-        w.writeheader()
-        for r in rows:
-            w.writerow({**r, "step": int(r["step"])})
-    os.replace(tmp, path)
 
 
 def load_model(run: str | Path, device: str = "cpu"):
@@ -274,10 +258,7 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
 
     from tacbench.data.dataset import default_collate
 
-    rows = []
-    if (run_dir / "loss.csv").exists():
-        with (run_dir / "loss.csv").open() as f:
-            rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f) if int(r["step"]) <= start]
+    rows = _read_csv(run_dir / "loss.csv", start)
     bar = None
     if cfg.progress:
         tqdm = require("tqdm", "the training progress bar").tqdm
