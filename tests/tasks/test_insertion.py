@@ -42,9 +42,14 @@ def test_expert_inserts_and_reward_rises(task):
     # Blind insertion's search spirals around a wrong prior, so the distance to the true hole
     # (and the reward) rises and falls until the hole is found; the other experts go straight.
     assert spearman_with_time(rewards) > (0.5 if task == "blind_insertion" else 0.8)
-    # No tunnelling or exploding contacts: rigid parts interpenetrate by less than 0.5 mm; the
+    # No tunnelling or exploding contacts: rigid parts interpenetrate by less than 0.75 mm; the
     # compliant pads (about 0.7 mm at the 20 N grip) by less than 3 mm, the gel's depth limit.
-    assert deepest[0] < 5e-4
+    # The rigid bound is set from measurements, because MuJoCo is bit-exact per build and CPU,
+    # not across CPUs: over seeds 0-19 the deepest rigid contact was 0.53 mm on an AMD EPYC
+    # (blind insertion, seed 0: the peg pushed up against the palm at about 33 N while the search
+    # presses down) and below 0.5 mm on the Intel machine the bound was first set on; peg, USB
+    # and plug stay under 0.02 mm. 0.75 mm leaves 40% margin over the worst case seen.
+    assert deepest[0] < 7.5e-4
     assert deepest[1] < 3e-3
 
 

@@ -241,7 +241,8 @@ class WindowDataset(torch.utils.data.Dataset):
             feat = self.feature_spec.obs[k]
             x = self._frames(k, ep, obs_idx)
             if feat.kind == "image":
-                x = torch.from_numpy(np.ascontiguousarray(x)).permute(0, 3, 1, 2).float().div_(255.0)
+                # (T, C, H, W) contiguous, not a channels-last view (see tacbench._torch)
+                x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2))).float().div_(255.0)
             elif feat.kind == "map":
                 x = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[:, None]
             else:

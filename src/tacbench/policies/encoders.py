@@ -14,6 +14,7 @@ from collections.abc import Mapping
 import torch
 from torch import nn
 
+from tacbench._torch import dense
 from tacbench.data.features import Feature, FeatureSpec
 from tacbench.data.stats import Normalizer
 from tacbench.policies.config import EncoderConfig
@@ -75,7 +76,7 @@ class ResNetEncoder(nn.Module):
         self.proj = nn.Linear(cin, cfg.d) if embed_needed(tokens, cfg) else None
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        f = self.stages(self.stem(x * 2.0 - 1.0))
+        f = self.stages(self.stem(dense(x) * 2.0 - 1.0))
         emb = self.proj(f.mean(dim=(2, 3))) if self.proj is not None else None
         tokens = None
         if self.token_proj is not None:
@@ -104,7 +105,7 @@ class MapEncoder(nn.Module):
         self.register_buffer("offset", torch.tensor(float(offset)))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        f = self.net(x * self.scale + self.offset)
+        f = self.net(dense(x) * self.scale + self.offset)
         emb = self.proj(f.mean(dim=(2, 3))) if self.proj is not None else None
         tokens = None
         if self.token_proj is not None:

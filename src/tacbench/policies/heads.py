@@ -10,6 +10,7 @@ import math
 import torch
 from torch import nn
 
+from tacbench._torch import dense
 from tacbench.policies.encoders import group_norm
 
 
@@ -73,7 +74,7 @@ class UNet1D(nn.Module):
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         c = torch.cat([self.step(t), cond], dim=-1)
-        h = x.transpose(1, 2)
+        h = dense(x.transpose(1, 2))
         skips = []
         for b1, b2, down in self.down:
             h = b2(b1(h, c), c)

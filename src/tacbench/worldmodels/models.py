@@ -43,6 +43,7 @@ from tacbench.data.features import FeatureSpec
 from tacbench.worldmodels import MODELS, WORLD_MODELS
 
 torch = require("torch", "world models")
+from tacbench._torch import dense  # noqa: E402  (after the helpful ImportError above)
 nn = torch.nn
 
 CAMERA_KEY = "rgb"
@@ -142,7 +143,7 @@ class ConvAE(nn.Module):
         self.size = tuple(size)
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
-        return self.encoder(x * 2 - 1)
+        return self.encoder(dense(x) * 2 - 1)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         return torch.sigmoid(self.decoder(z))
