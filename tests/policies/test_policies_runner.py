@@ -33,7 +33,7 @@ def test_first_action_matches_the_policy_on_the_dataset_window(tiny_store, tiny_
     obs = {k: v[None] for k, v in item["obs"].items()}
     chunk = policy.sample(obs, generator=torch.Generator().manual_seed(5))[0].numpy()
     expect = info["normalizer"].unnormalize("action", chunk)[-info["spec"].action_offset]
-    runner = PolicyRunner.from_run(tiny_run, RunnerConfig(n_action_steps=4, seed=5))
+    runner = PolicyRunner.from_run(tiny_run, RunnerConfig(n_action_steps=4, seed=5, gripper_dim=None))
     got = runner.act(_env_frames(tiny_store)[0])
     np.testing.assert_allclose(got, expect, rtol=1e-5, atol=1e-5)
 

@@ -99,7 +99,10 @@ class Normalizer:
     """Per-key affine normalisation from dataset statistics.
 
     ``mode="minmax"`` maps [min, max] to [-1, 1]; ``mode="meanstd"`` subtracts the mean and
-    divides by the standard deviation. Dimensions with (almost) no spread are only shifted.
+    divides by the standard deviation. A dimension with (almost) no spread in the data (spread
+    at most ``eps``, e.g. roll and pitch in every stack_cube demonstration) normalises to 0 and
+    *unnormalises to its constant* whatever the input: a model's output for it is ignored, so a
+    network error there can never reach the robot (see :meth:`constant`).
     Works on numpy arrays and torch tensors whose last axis is the feature axis (use
     ``channel_axis=-3`` for channel-first images).
 
@@ -135,6 +138,17 @@ class Normalizer:
             offset = -mean * scale
         return scale.astype(np.float32), offset.astype(np.float32)
 
+    def constant(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(mask, value): which dimensions of ``key`` are constant in the data (no spread above
+        ``eps``), and their constant (the minimum for ``minmax``, the mean for ``meanstd``)."""
+        if key not in self.stats:
+            raise KeyError(f"no normalisation statistics for {key!r}; have {sorted(self.stats)}")
+        s = self.stats[key]
+        if self.mode == "minmax":
+            lo, hi = np.asarray(s["min"], np.float64), np.asarray(s["max"], np.float64)
+            return ~(hi - lo > self.eps), lo.astype(np.float32)
+        return ~(np.asarray(s["std"], np.float64) > self.eps), np.asarray(s["mean"], np.float32)
+
     def _params(self, key: str, x, channel_axis: int):
         scale, offset = self.scale_offset(key)
         if channel_axis != -1:
@@ -152,8 +166,21 @@ class Normalizer:
         return x * scale + offset
 
     def unnormalize(self, key: str, y, channel_axis: int = -1):
+        """Inverse of :meth:`normalize`; constant dimensions decode to their constant."""
         scale, offset = self._params(key, y, channel_axis)
-        return (y - offset) / scale
+        x = (y - offset) / scale
+        mask, value = self.constant(key)
+        if not mask.any():
+            return x
+        if channel_axis != -1:
+            shape = (-1,) + (1,) * (-channel_axis - 1)
+            mask, value = mask.reshape(shape), value.reshape(shape)
+        if isinstance(y, np.ndarray):
+            return np.where(mask, value.astype(x.dtype), x)
+        import torch
+
+        return torch.where(torch.as_tensor(mask, device=y.device), torch.as_tensor(value, device=y.device,
+                                                                                  dtype=x.dtype), x)
 
     def to_dict(self) -> dict[str, Any]:
         return {"mode": self.mode, "eps": self.eps, "stats": {k: dict(v) for k, v in self.stats.items()}}

@@ -43,6 +43,15 @@ class DiffusionPolicy(nn.Module):
         self.action_dim, self.horizon = spec.action.shape[0], spec.action_horizon
         self.encoder = ObsEncoder(spec, cfg.encoder, cfg.modalities, normalizer, self.embed, self.tokens)
         self.register_buffer("abar", cosine_alphas_cumprod(cfg.train_steps), persistent=False)
+        # Action dimensions that are constant in the data (e.g. roll and pitch of a top-down
+        # task) are not diffusion targets: the normaliser decodes them to their constant, so
+        # they get no weight in the loss and no capacity is spent on them.
+        weight = torch.ones(self.action_dim)
+        if normalizer is not None and "action" in normalizer.stats:
+            weight = torch.as_tensor(~normalizer.constant("action")[0], dtype=torch.float32)
+            if not weight.any():
+                raise ValueError("every action dimension is constant in the data: nothing to learn")
+        self.register_buffer("action_weight", weight, persistent=False)
 
     @property
     def modalities(self) -> tuple[str, ...]:
@@ -56,7 +65,8 @@ class DiffusionPolicy(nn.Module):
 
     def loss(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
              shard: tuple[int, int] = (0, 1)) -> torch.Tensor:
-        """Noise-prediction MSE at uniformly drawn diffusion steps.
+        """Noise-prediction MSE at uniformly drawn diffusion steps, over the action dimensions
+        that vary in the data (``action_weight``).
 
         ``shard = (rank, world)``: ``batch`` is slice ``rank`` of a global batch split in
         ``world`` equal parts (data-parallel training); the noise and diffusion steps are drawn
@@ -69,7 +79,8 @@ class DiffusionPolicy(nn.Module):
         t = torch.randint(0, self.cfg.train_steps, (b * world,), generator=generator, device=a.device)
         noise, t = noise[rank * b : (rank + 1) * b], t[rank * b : (rank + 1) * b]
         pred = self.denoise(add_noise(self.abar, a, noise, t), t, self.condition(batch["obs"]))
-        return nn.functional.mse_loss(pred, noise)
+        w = self.action_weight
+        return ((pred - noise).square() * w).mean() * (w.numel() / w.sum())
 
     @torch.no_grad()
     def sample(self, obs: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,

@@ -4,6 +4,10 @@ The dataset convention fixes the alignment: with obs horizon To and action offse
 sampled at step t starts at t + o, so the action for the current step is chunk index -o. The
 runner executes ``n_action_steps`` actions from there, then samples a new chunk. At reset the
 history is filled with the first observation (the dataset's edge padding).
+
+Decoding: action dimensions that are constant in the data decode to their constant (the
+normaliser's rule), and the gripper, binary in the env, is decoded as binary with hysteresis
+(:func:`binary_with_hysteresis`), so one sampled value of the wrong sign cannot open the hand.
 """
 
 from __future__ import annotations
@@ -30,12 +34,43 @@ class RunnerConfig:
         corrupt: test-time stream corruption: modality (vision, touch, proprio) -> ``zero`` or
             ``noise`` (uniform noise in the input's value range, images [0, 1]).
         device: torch device of the policy.
+        gripper_dim: action dimension holding the binary gripper command (the env's last, 6);
+            decoded as binary with hysteresis between the two values it takes in the data.
+            ``None`` decodes it as a continuous value like the others.
+        gripper_margin: hysteresis as a fraction of half the distance between the two gripper
+            values: the state changes only when the decoded value passes the midpoint by more
+            than this (0 = a plain threshold at the midpoint; must be in [0, 1)).
     """
 
     n_action_steps: int = 8
     seed: int = 0
     corrupt: tuple[tuple[str, str], ...] = ()
     device: str = "cpu"
+    gripper_dim: int | None = 6
+    gripper_margin: float = 0.5
+
+
+def binary_with_hysteresis(values: np.ndarray, state: bool | None, low: float, high: float,
+                           margin: float) -> tuple[np.ndarray, bool | None]:
+    """Decode a sequence of continuous gripper values as ``low``/``high`` with hysteresis.
+
+    ``state`` is the current decoded state (True = ``high``; None: not yet known, then the first
+    value decides by the midpoint). The state turns ``high`` only when a value exceeds
+    ``mid + margin * half`` and ``low`` only below ``mid - margin * half``. Returns the decoded
+    values and the final state."""
+    if not 0.0 <= margin < 1.0:
+        raise ValueError(f"gripper_margin must be in [0, 1), got {margin}")
+    mid, half = 0.5 * (low + high), 0.5 * (high - low)
+    out = np.empty(len(values), np.float32)
+    for i, v in enumerate(np.asarray(values, np.float64)):
+        if state is None:
+            state = bool(v > mid)
+        elif state and v < mid - margin * half:
+            state = False
+        elif not state and v > mid + margin * half:
+            state = True
+        out[i] = high if state else low
+    return out, state
 
 
 def frame_to_tensor(spec: FeatureSpec, normalizer: Normalizer, key: str, x: np.ndarray) -> np.ndarray:
@@ -97,6 +132,17 @@ class PolicyRunner:
             raise ValueError(f"n_action_steps must be in [1, {future}] (action horizon {spec.action_horizon}, "
                              f"offset {spec.action_offset}), got {cfg.n_action_steps}")
         self.device = torch.device(cfg.device)
+        self._gripper = None  # (dim, low, high) of a binary gripper that varies in the data
+        if cfg.gripper_dim is not None:
+            a = spec.action.shape[0]
+            if not -a <= cfg.gripper_dim < a:
+                raise ValueError(f"gripper_dim {cfg.gripper_dim} is outside the {a}-D action")
+            binary_with_hysteresis(np.zeros(0), None, 0.0, 1.0, cfg.gripper_margin)  # validates margin
+            dim = cfg.gripper_dim % a
+            st = normalizer.stats["action"]
+            low, high = float(st["min"][dim]), float(st["max"][dim])
+            if not normalizer.constant("action")[0][dim]:
+                self._gripper = (dim, low, high)
         self.reset()
 
     @classmethod
@@ -111,6 +157,26 @@ class PolicyRunner:
         self.queue: deque[np.ndarray] = deque()
         self.generator = torch.Generator(self.device).manual_seed(self.cfg.seed)
         self.chunks = 0
+        self.gripper_state: bool | None = None
+
+    def executed(self, action: np.ndarray) -> None:
+        """Record an action chosen from :meth:`sample_candidates` and executed, so the gripper
+        hysteresis continues from its gripper state."""
+        if self._gripper is not None:
+            dim, low, high = self._gripper
+            self.gripper_state = bool(action[dim] > 0.5 * (low + high))
+
+    def decode(self, chunk: np.ndarray, commit: bool = True) -> np.ndarray:
+        """Normalised (T, A) actions -> env actions: unnormalised, the gripper binary with
+        hysteresis from the current gripper state (updated when ``commit``)."""
+        out = np.asarray(self.normalizer.unnormalize("action", chunk), np.float32).copy()
+        if self._gripper is not None:
+            dim, low, high = self._gripper
+            out[:, dim], state = binary_with_hysteresis(out[:, dim], self.gripper_state, low, high,
+                                                        self.cfg.gripper_margin)
+            if commit:
+                self.gripper_state = state
+        return out
 
     def _obs_batch(self) -> dict[str, torch.Tensor]:
         frames = list(self.history)
@@ -141,7 +207,7 @@ class PolicyRunner:
         p = self.policy
         chunks = ddim_sample(p.abar, lambda x_, t_: p.denoise(x_, t_, cond), noise, p.cfg.infer_steps, p.cfg.eta,
                              p.cfg.clip_sample, self.generator).cpu().numpy()
-        return self.normalizer.unnormalize("action", chunks)[:, self.first :]
+        return np.stack([self.decode(c[self.first :], commit=False) for c in chunks])
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         missing = [k for k in self.spec.obs if k not in obs]
@@ -150,7 +216,6 @@ class PolicyRunner:
         self.history.append({k: frame_to_tensor(self.spec, self.normalizer, k, obs[k]) for k in self.spec.obs})
         if not self.queue:
             chunk = self.policy.sample(self._obs_batch(), generator=self.generator)[0].cpu().numpy()
-            chunk = self.normalizer.unnormalize("action", chunk)
-            self.queue.extend(chunk[self.first : self.first + self.cfg.n_action_steps])
+            self.queue.extend(self.decode(chunk[self.first : self.first + self.cfg.n_action_steps]))
             self.chunks += 1
         return np.asarray(self.queue.popleft(), dtype=np.float32)

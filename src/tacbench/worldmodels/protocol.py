@@ -313,13 +313,16 @@ def planned_episode(env, env_seed: int, runner, goal_image: np.ndarray | None, p
     def act(obs, t):
         runner.observe(obs)
         if predict is None:
-            return runner.sample_candidates(1)[0, 0]
-        seqs = runner.sample_candidates(candidates)[:, :horizon]
-        finals = predict(env, obs, seqs)
-        if finals.shape[1:3] != target.shape[:2]:
-            finals = _to_unit((finals * 255).astype(np.uint8), target.shape[:2])
-        err = ((finals - target[None]) ** 2).mean(axis=(1, 2, 3))
-        return seqs[int(np.argmin(err)), 0]
+            action = runner.sample_candidates(1)[0, 0]
+        else:
+            seqs = runner.sample_candidates(candidates)[:, :horizon]
+            finals = predict(env, obs, seqs)
+            if finals.shape[1:3] != target.shape[:2]:
+                finals = _to_unit((finals * 255).astype(np.uint8), target.shape[:2])
+            err = ((finals - target[None]) ** 2).mean(axis=(1, 2, 3))
+            action = seqs[int(np.argmin(err)), 0]
+        runner.executed(action)
+        return action
 
     return closed_loop(env, env_seed, act, max_steps)
 
