@@ -166,3 +166,47 @@ def test_bad_config_raises_clear_errors(tmp_path, kwargs, message):
     with pytest.raises(ValueError, match=message):
         collect(CollectConfig(**{"out": str(tmp_path / "ds"), "progress": False, **kwargs}))
     assert not (tmp_path / "ds" / "episodes").exists()
+
+
+def test_noise_injection_executes_noisy_actions_and_stores_the_clean_expert_label(tmp_path):
+    """DART: the env runs expert + N(0, sigma) on the arm dims; the store keeps the expert's
+    clean action. Replaying the stored labels plus the regenerated noise reproduces every
+    stored observation, and the expert recomputed at each replayed state equals the label."""
+    import tacbench
+    from tacbench.data.collect import ARM_DIMS, NOISE_STREAM
+
+    sigma = 0.2
+    collect(CollectConfig(episodes=2, out=str(tmp_path / "n"), progress=False, env_options=NO_RGB,
+                          action_noise=sigma))
+    store = EpisodeStore.open(tmp_path / "n")
+    assert store.meta["action_noise"]["sigma"] == sigma and store.meta["action_noise"]["dims"] == [0, 1, 2, 3, 4, 5]
+    env = tacbench.make("stack_cube", observe_rgb=False)
+    for rec in store.episodes():
+        data = store.read_episode(rec)
+        obs, _ = env.reset(seed=rec.seed)
+        rng = np.random.default_rng([NOISE_STREAM, rec.seed])
+        for t in range(rec.length):
+            np.testing.assert_array_equal(obs["proprio"], data["proprio"][t])
+            label = data["action"][t]
+            np.testing.assert_array_equal(env.unwrapped.expert_action(), label)
+            executed = label.copy()
+            executed[:ARM_DIMS] = np.clip(executed[:ARM_DIMS] + rng.normal(0.0, sigma, ARM_DIMS), -1, 1)
+            obs, *_ = env.step(executed.astype(np.float32))
+        assert np.all(np.isin(data["action"][:, 6], (-1.0, 1.0)))  # the gripper is never perturbed
+    # a clean collection from the same seeds takes other paths
+    collect(CollectConfig(episodes=1, out=str(tmp_path / "c"), progress=False, env_options=NO_RGB))
+    clean = EpisodeStore.open(tmp_path / "c")
+    a, b = (s.read_episode(s.episodes()[0])["proprio"] for s in (store, clean))
+    assert a.shape != b.shape or not np.array_equal(a, b)
+    assert "action_noise" not in clean.meta
+
+
+def test_noise_setting_is_part_of_the_store_identity(tmp_path):
+    collect(CollectConfig(episodes=1, out=str(tmp_path / "n"), progress=False, env_options=NO_RGB, action_noise=0.1))
+    for other in (0.0, 0.2):
+        with pytest.raises(StoreError, match="action_noise"):
+            collect(CollectConfig(episodes=1, out=str(tmp_path / "n"), progress=False, env_options=NO_RGB,
+                                  action_noise=other))
+    for bad in (-0.1, float("nan"), 2.0):
+        with pytest.raises(ValueError, match="action_noise"):
+            collect(CollectConfig(episodes=1, out=str(tmp_path / "x"), progress=False, action_noise=bad))

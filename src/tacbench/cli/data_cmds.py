@@ -32,6 +32,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
             base_seed=args.seed, keep_failures=args.keep_failures, max_attempts=args.max_attempts,
             episode_timeout_s=args.timeout, retries=args.retries, backend=args.backend,
             ray_address=args.ray_address, env_options=tuple(args.env_option), progress=not args.no_progress,
+            action_noise=args.action_noise,
         )
     )
     errors = result.pop("errors")
@@ -76,6 +77,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="dataset directory (created, or resumed)")
     p.add_argument("--seed", type=int, default=0, help="base seed; attempt j uses a seed derived from (seed, j)")
     p.add_argument("--keep-failures", action="store_true", help="also store failed episodes (flagged)")
+    p.add_argument("--action-noise", type=float, default=0.0, metavar="SIGMA",
+                   help="DART noise injection: execute the expert's arm action plus N(0, SIGMA) noise "
+                        "(normalised units), store the clean action (default 0: none)")
     p.add_argument("--max-attempts", type=int, default=None, help="attempt limit (default 2*episodes+10)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds per episode before a worker is killed")
     p.add_argument("--retries", type=int, default=2, help="retries of a crashed / timed-out attempt")

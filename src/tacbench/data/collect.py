@@ -60,7 +60,15 @@ class CollectConfig:
         env_options: extra ``tacbench.make`` keyword arguments as (name, value) pairs,
             e.g. ``(("camera_size", (128, 128)),)``.
         episode_fn: ``"module:function"`` that runs one episode, ``fn(env, seed,
-            stop_on_success) -> (arrays, summary)`` (default: the task's expert).
+            stop_on_success) -> (arrays, summary)`` (default: the task's expert); with
+            ``action_noise`` > 0 it is also passed ``action_noise=``.
+        action_noise: DART-style noise injection (Laskey et al. 2017): the env executes the
+            expert's action plus zero-mean Gaussian noise of this standard deviation on the six
+            arm dimensions (normalised action units, clipped to [-1, 1]; the binary gripper is
+            not perturbed), while the store records the expert's clean action as the label, so a
+            policy sees states off the expert's path together with the expert's correction. The
+            noise comes from the episode seed; a non-zero setting is part of the store's
+            identity (``meta["action_noise"]``).
         progress: show a progress bar (episodes, success rate, episodes/min).
     """
 
@@ -80,14 +88,22 @@ class CollectConfig:
     env_options: tuple[tuple[str, Any], ...] = ()
     episode_fn: str = DEFAULT_EPISODE_FN
     progress: bool = True
+    action_noise: float = 0.0
 
 
 # -------------------------------------------------------------------------------------------
 # One episode
 
 
-def run_expert_episode(env, seed: int, stop_on_success: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Roll out the privileged expert from ``env.reset(seed=seed)``.
+ARM_DIMS = 6  # action dimensions perturbed by noise injection (not the gripper)
+NOISE_STREAM = 0x4E4F495345  # mixes the episode seed into the noise generator's seed ("NOISE")
+
+
+def run_expert_episode(env, seed: int, stop_on_success: bool = True,
+                       action_noise: float = 0.0) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Roll out the privileged expert from ``env.reset(seed=seed)``; with ``action_noise`` > 0
+    the env executes the expert's action plus Gaussian noise on the arm dimensions (see
+    :class:`CollectConfig`) and ``action`` still holds the expert's clean action.
 
     Frame t holds the observation before action t, the action, the reward after it and the
     held-success flag after it. Returns ``(arrays, summary)``: arrays {obs key: (T, ...),
@@ -103,11 +119,16 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True) -> tuple[di
     rewards = np.empty(horizon, np.float32)
     success = np.empty(horizon, bool)
     total, t, unstable = 0.0, 0, False
+    noise_rng = np.random.default_rng([NOISE_STREAM, int(seed)]) if action_noise > 0 else None
     while t < horizon:
         action = u.expert_action()
         for key, b in buf.items():
             b[t] = obs[key]
         actions[t] = action
+        if noise_rng is not None:
+            executed = action.copy()
+            executed[:ARM_DIMS] = np.clip(executed[:ARM_DIMS] + noise_rng.normal(0.0, action_noise, ARM_DIMS), -1, 1)
+            action = executed.astype(np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         rewards[t], success[t] = reward, info["success"]
         total += float(reward)
@@ -151,7 +172,8 @@ def _do_attempt(spec: Mapping[str, Any], attempt: int, seed: int, root: str | No
     returns the summary; without, it returns ``(summary, arrays or None)`` for the driver."""
     start = time.perf_counter()
     env = _worker_env(spec)
-    arrays, summary = _load_fn(spec["episode_fn"])(env, seed, spec["stop_on_success"])
+    noise = {"action_noise": spec["action_noise"]} if spec.get("action_noise", 0.0) > 0 else {}
+    arrays, summary = _load_fn(spec["episode_fn"])(env, seed, spec["stop_on_success"], **noise)
     keep = summary["success"] or spec["keep_failures"]
     attrs = {"attempt": attempt, "seed": seed, **summary, "wall_s": time.perf_counter() - start,
              "worker": f"{socket.gethostname()}:{os.getpid()}"}
@@ -371,6 +393,9 @@ def _validate(cfg: CollectConfig) -> None:
         raise ValueError(f"backend must be 'process' or 'ray', got {cfg.backend!r}")
     if not cfg.out:
         raise ValueError("out (the dataset directory) must be given")
+    if not (np.isfinite(cfg.action_noise) and 0.0 <= cfg.action_noise <= 1.0):
+        raise ValueError(f"action_noise must be a standard deviation in [0, 1] (normalised action units), "
+                         f"got {cfg.action_noise}")
     _load_fn(cfg.episode_fn)
 
 
@@ -388,7 +413,11 @@ def dataset_meta(cfg: CollectConfig) -> dict[str, Any]:
         expert = (f"{task_cls.__module__}.{task_cls.__qualname__}.expert_action"
                   if cfg.episode_fn == DEFAULT_EPISODE_FN else cfg.episode_fn)
         doc = (task_cls.__doc__ or cfg.task).strip().splitlines()[0].strip()
+        noise = ({"action_noise": {"sigma": float(cfg.action_noise), "distribution": "gaussian",
+                                   "dims": list(range(ARM_DIMS)), "label": "expert's clean action"}}
+                 if cfg.action_noise > 0 else {})
         return {
+            **noise,
             "task": cfg.task,
             "task_description": doc,
             "sensor": cfg.sensor,
@@ -429,7 +458,7 @@ def run(cfg: CollectConfig) -> dict[str, Any]:
     max_attempts = cfg.max_attempts or 2 * n_target + 10
     spec = {"task": cfg.task, "sensor": cfg.sensor, "env_options": [list(p) for p in cfg.env_options],
             "stop_on_success": cfg.stop_on_success, "keep_failures": cfg.keep_failures,
-            "episode_fn": cfg.episode_fn, "features": store.features}
+            "episode_fn": cfg.episode_fn, "features": store.features, "action_noise": cfg.action_noise}
     t_start = time.perf_counter()
     with store.lock():
         store.clean_tmp()

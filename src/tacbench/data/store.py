@@ -49,7 +49,7 @@ FORMAT_VERSION = 1
 RESERVED_KEYS = ("action", "reward", "success")
 # Metadata fields that must match for two collections to share a directory.
 IDENTITY_FIELDS = ("task", "sensor", "env_config", "base_seed", "stop_on_success", "expert", "features",
-                   "tacbench_version")
+                   "tacbench_version", "action_noise")
 _RECORD_FIELDS = ("attempt", "seed", "length", "success", "success_ever", "stored")
 # Arrays whose frames are bigger than this are chunked per frame (random frame access);
 # smaller ones are one chunk per episode.
