@@ -29,6 +29,8 @@ class EnvConfig:
         observe_rgb: render the workspace camera into ``obs["rgb"]`` each step.
         max_episode_steps: episode length in control steps (default: the task's).
         terminate_on_success: end the episode once success has held.
+        obs_state: add ``obs["state"]``, the task's visible low-dimensional state (object,
+            goal and fixture poses a perfect camera could see; see ``Task.STATE_FIELDS``).
     """
 
     sensor: str = "none"
@@ -36,6 +38,7 @@ class EnvConfig:
     observe_rgb: bool = True
     max_episode_steps: int | None = None
     terminate_on_success: bool = False
+    obs_state: bool = False
 
 
 def make_config(sensor: str = "none", **kwargs: Any) -> EnvConfig:
@@ -66,7 +69,8 @@ class TacBenchEnv(gym.Env):
     Observations (dict): ``rgb`` (H, W, 3) uint8 workspace camera (if ``observe_rgb``);
     ``proprio`` (22,) float32 = arm joint positions [rad] (7), joint velocities [rad/s] (7),
     TCP position [m] (3) and quaternion w, x, y, z (4), gripper opening [m] (1);
-    ``tactile_left`` / ``tactile_right`` from the chosen sensor (absent for ``sensor="none"``).
+    ``tactile_left`` / ``tactile_right`` from the chosen sensor (absent for ``sensor="none"``);
+    ``state`` (opt-in, ``obs_state=True``): the task's visible low-dimensional state.
 
     Actions: (7,) float32 in [-1, 1]: TCP translation delta (scaled to ``pos_limit`` metres),
     rotation-vector delta in the world frame (scaled to ``rot_limit`` radians), gripper command
@@ -104,6 +108,11 @@ class TacBenchEnv(gym.Env):
             h, w = sim_cfg.camera_size
             spaces["rgb"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
         spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
+        if self.cfg.obs_state:
+            if not self.task.STATE_FIELDS:
+                raise ValueError(f"task {task!r} declares no visible state (Task.STATE_FIELDS); obs_state is "
+                                 "not available for it")
+            spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (self.task.state_dim(),), np.float32)
         spaces.update(self.touch.spaces())
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
@@ -211,6 +220,8 @@ class TacBenchEnv(gym.Env):
         if self.cfg.observe_rgb:
             obs["rgb"] = self.world.render()
         obs["proprio"] = self.world.proprio()
+        if self.cfg.obs_state:
+            obs["state"] = np.asarray(self.task.visible_state(self.world), np.float32)
         obs.update(self.touch.observe(self.world.model, self.world.data, self.np_random))
         self._last_obs = obs
         return obs

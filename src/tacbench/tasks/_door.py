@@ -104,6 +104,12 @@ class DoorTask(Task):
         FRICTIONLOSS, DAMPING: ranges of the joint's Coulomb friction and viscous damping.
         PULL_SPEED: expert pull speed as a fraction of the per-step limits (1 cm, 0.05 rad).
         PULL_LEAD: how far [joint units] ahead of the current opening the expert aims.
+
+    **State** (``obs_state``): ``frame_pos`` (3) and ``frame_yaw`` (2, cos and sin) of the door
+    frame, ``handle_pos`` (3), the handle's grasp point (site ``door_grasp``, which follows the
+    handle's drawn place on the door and the door's motion), and ``opening`` (1), the door
+    joint's position [m or rad]. Excluded: the joint's friction and damping, felt only as the
+    resistance to the pull.
     """
 
     EXPERT_PHASES = ("reach", "descend", "grasp", "pull", "release", "retreat")
@@ -197,6 +203,15 @@ class DoorTask(Task):
 
     def opening(self, world: World) -> float:
         return float(world.data.qpos[self._qadr])
+
+    # --- visible state ----------------------------------------------------------------------
+    STATE_FIELDS = (("frame_pos", 3), ("frame_yaw", 2), ("handle_pos", 3), ("opening", 1))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        pos, yaw = self.frame_pose(world)
+        return np.concatenate(
+            [pos, [np.cos(yaw), np.sin(yaw)], world.data.site_xpos[self._site], [self.opening(world)]]
+        ).astype(np.float32)
 
     # --- evaluation -------------------------------------------------------------------------
     def evaluate(self, world: World) -> dict[str, Any]:

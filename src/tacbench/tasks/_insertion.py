@@ -62,6 +62,11 @@ class InsertionTask(Task):
             2 = half-turn symmetric.
         SOCKET_X, SOCKET_Y, SOCKET_YAW: socket pose ranges.
         START_OFFSET_XY, START_HEIGHT: start of the plug tip relative to the socket mouth.
+
+    **State** (``obs_state``): ``socket_pos`` (3), the socket mouth's centre; a keyed or
+    half-turn symmetric socket (``SYMMETRY`` 1 or 2) adds ``socket_yaw`` (2), (cos, sin) of
+    ``SYMMETRY`` x its yaw (a round socket looks the same at every yaw). The connector's pose is
+    excluded: it would reveal the in-hand offset and tilt, which only touch can tell.
     """
 
     max_episode_steps = 150
@@ -151,6 +156,18 @@ class InsertionTask(Task):
             return current
         period = 2 * np.pi / self.SYMMETRY
         return float(current + ((socket_yaw - current + period / 2) % period - period / 2))
+
+    # --- visible state ----------------------------------------------------------------------
+    # Keyed and half-turn symmetric subclasses (SYMMETRY 1, 2) declare ("socket_yaw", 2) after it.
+    STATE_FIELDS: ClassVar[tuple[tuple[str, int], ...]] = (("socket_pos", 3),)
+
+    def visible_state(self, world: World) -> np.ndarray:
+        pos, quat = self._socket_pose(world)
+        parts = [pos]
+        if self.SYMMETRY:
+            yaw = self.SYMMETRY * quat_yaw(quat)
+            parts.append([np.cos(yaw), np.sin(yaw)])
+        return np.concatenate(parts).astype(np.float32)
 
     # --- evaluation -------------------------------------------------------------------------
     def _plug_pose(self, world: World):

@@ -125,6 +125,11 @@ class BallClassification(Task):
     contact patch in the optical images, pressure spread on the FlexiTac taxels) shows the class.
     The gripper opening in ``proprio`` also narrows by twice the extra indentation (1-2 mm) while
     squeezing a soft ball: a proprioceptive (haptic) cue, also invisible to the camera.
+
+    **State** (``obs_state``): ``ball_a_pos`` and ``ball_b_pos`` (3 each), the balls' centres
+    (spheres of one colour: no orientation to see), ``soft_bin_pos`` and ``hard_bin_pos``
+    (3 each), the blue and the red bin's centres. Excluded: each ball's class and compliance,
+    which only the squeeze reveals.
     """
 
     name = "ball_classification"
@@ -241,6 +246,13 @@ class BallClassification(Task):
         for pairs, tc in zip(self._pairs, self._props["timeconst"]):
             for pair in pairs:
                 m.pair_solref[pair] = [combined_timeconst(self._pad_tc, tc), 1.0]
+
+    # --- visible state ----------------------------------------------------------------------
+    STATE_FIELDS = (("ball_a_pos", 3), ("ball_b_pos", 3), ("soft_bin_pos", 3), ("hard_bin_pos", 3))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        balls = [world.data.xpos[b] for b in self._ball_bodies]
+        return np.concatenate([*balls, *(self._bin_pos(world, c) for c in CLASSES)]).astype(np.float32)
 
     # --- evaluation -------------------------------------------------------------------------
     def _bin_pos(self, world: World, cls: str) -> np.ndarray:

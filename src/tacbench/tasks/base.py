@@ -62,6 +62,21 @@ class Task:
         """The privileged expert's (7,) action for the current state."""
         raise NotImplementedError
 
+    # --- visible state (the opt-in ``state`` observation) -----------------------------------
+    # Names and sizes of the low-dimensional quantities a perfect workspace camera could see
+    # (object, goal and fixture poses in view), in the order :meth:`visible_state` returns them.
+    # Never what only touch can reveal (in-hand offset and tilt, stiffness, an occluded object,
+    # a hole in the dark). Each task declares its own and documents the choice.
+    STATE_FIELDS: ClassVar[tuple[tuple[str, int], ...]] = ()
+
+    @classmethod
+    def state_dim(cls) -> int:
+        return sum(n for _, n in cls.STATE_FIELDS)
+
+    def visible_state(self, world: World) -> np.ndarray:
+        """(state_dim,) float32 of the quantities named in ``STATE_FIELDS``."""
+        raise NotImplementedError(f"task {self.name!r} declares no visible state")
+
     # --- expert phases ----------------------------------------------------------------------
     @property
     def expert_phase(self) -> str:

@@ -40,6 +40,12 @@ class BlindInsertion(PegInsertion):
 
     **Touch phase**: the whole search: the hole is found only by the contact drop and the shear
     of the peg against the chamfer.
+
+    **State** (``obs_state``): ``hole_prior`` (3), the prior on the hole position the expert
+    starts from (the noisy estimate, or the centre of the reset range with
+    ``prior_from_range``). Excluded: the true hole position and the plate (centred on the hole,
+    so its pose would give the hole away), both unseen in the dark; the peg's pose (it would
+    reveal the in-hand offset and tilt).
     """
 
     name = "blind_insertion"
@@ -53,6 +59,10 @@ class BlindInsertion(PegInsertion):
     # True: the expert's prior is the centre of the socket's reset range instead of the noisy
     # privileged estimate (what a policy that cannot see the hole could assume).
     prior_from_range: bool = False
+    STATE_FIELDS = (("hole_prior", 3),)
+
+    def visible_state(self, world: World) -> np.ndarray:
+        return np.asarray(self._prior, dtype=np.float32).copy()
 
     def build(self, spec: mujoco.MjSpec) -> None:
         super().build(spec)

@@ -77,6 +77,10 @@ class BulbAssembly(InsertionTask):
     enter (the same expert assuming the nominal grasp seats 2 of 20 episodes); once inside, the
     base, the detents and the floor are hidden by the glass and the sleeve: the resistance of the
     detents, the click and the floor are felt as normal force and shear on the pads.
+
+    **State** (``obs_state``): ``socket_pos`` (3), the lamp socket mouth's centre (the round
+    bore looks the same at every yaw; the detents are hidden inside the sleeve). Excluded: the
+    bulb's pose, which would reveal its in-hand offset and tilt (touch only).
     """
 
     name = "bulb_assembly"

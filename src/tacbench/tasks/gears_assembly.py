@@ -100,6 +100,12 @@ class GearsAssembly(Task):
     (about 12 mm high) instead of dropping in; the stall is felt as the hub pushing up into the
     pads, not seen (GelSight Mini, seed 0: peak marker shear about 0.07 mm while a gear in
     phase drops into mesh, about 0.7 mm when one half a pitch out stalls on the tooth tops).
+
+    **State** (``obs_state``): ``seat_pos`` (3), where the seated gear's origin goes (on the
+    shaft axis, on the collar), ``base_yaw`` (2), (cos, sin) of the base's yaw (the direction
+    of the neighbour), and ``neighbour_angle`` (2), (cos, sin) of 12 x the neighbour's hinge
+    angle (its teeth repeat every pitch). Excluded: the held gear's pose (its in-hand offset,
+    height and yaw in the grip; the hub mark's yaw is left out with it) and the mesh itself.
     """
 
     name = "gears_assembly"
@@ -290,6 +296,13 @@ class GearsAssembly(Task):
 
     def neighbour_angle(self, world: World) -> float:
         return float(world.data.qpos[self._hinge_qpos])
+
+    STATE_FIELDS = (("seat_pos", 3), ("base_yaw", 2), ("neighbour_angle", 2))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        seat, byaw = self._seat(world)
+        phase = self.TEETH * self.neighbour_angle(world)
+        return np.concatenate([seat, [np.cos(byaw), np.sin(byaw), np.cos(phase), np.sin(phase)]]).astype(np.float32)
 
     def phase_error(self, world: World) -> float:
         """Signed angle [rad] by which the gear must turn back to the meshing phase, in

@@ -54,6 +54,10 @@ class HingeDoorOpen(DoorTask):
     **Touch phase**: grasp and swing. The fingers hide the knob from the workspace camera, and
     whether it is held, creeping along the pads, or twisting in the grasp while the door turns
     shows only as shear on the pads.
+
+    **State** (``obs_state``): as :class:`~tacbench.tasks._door.DoorTask`: the cabinet's
+    pose, the knob's grasp point and the door angle [rad]. Excluded: the hinge's friction and
+    damping (felt, not seen).
     """
 
     name = "hinge_door_open"

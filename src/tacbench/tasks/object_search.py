@@ -69,6 +69,10 @@ class ObjectSearch(Task):
 
     **Touch phase**: the whole search and the grasp: the camera never sees the cylinder, so it
     is found only by contact, and the grasp is confirmed by the pads.
+
+    **State** (``obs_state``): ``screen_pos`` (3), the centre of the opaque screen (fixed: the
+    visible scene does not change between episodes; the robot's start is in ``proprio``).
+    Excluded: the cylinder's pose, hidden behind the screen for the whole episode.
     """
 
     name = "object_search"
@@ -114,6 +118,7 @@ class ObjectSearch(Task):
         self._obj_joint = m.joint("search_object_joint").id
         self._obj_body = m.body("search_object").id
         self._obj_geom = m.geom("search_object_geom").id
+        self._screen_geom = m.geom("search_screen").id
         hand = m.body(world.names.hand_body).id
         robot_roots = {m.body(b).id for b in world.names.link_bodies}
 
@@ -156,6 +161,12 @@ class ObjectSearch(Task):
         set_free_body(world, self._obj_joint, [xy[0], xy[1], self.HEIGHT / 2], yaw_quat(0.0))
         world.forward()
         self.reset_expert()
+
+    # --- visible state ----------------------------------------------------------------------
+    STATE_FIELDS = (("screen_pos", 3),)
+
+    def visible_state(self, world: World) -> np.ndarray:
+        return world.data.geom_xpos[self._screen_geom].astype(np.float32)
 
     # --- evaluation -------------------------------------------------------------------------
     def _object_pos(self, world: World) -> np.ndarray:

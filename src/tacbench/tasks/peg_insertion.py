@@ -35,6 +35,10 @@ class PegInsertion(InsertionTask):
     **Touch phase**: in-hand pose (offset and tilt) is only observable by touch (the fingers hide
     the peg's grasp); once the peg enters, the contact with the socket is occluded by the socket
     walls and felt as shear on the pads.
+
+    **State** (``obs_state``): ``socket_pos`` (3), the socket mouth's centre (the round hole
+    looks the same at every yaw). Excluded: the peg's pose, which would reveal its in-hand
+    offset and tilt (touch only).
     """
 
     name = "peg_insertion"

@@ -30,6 +30,10 @@ class PlugInsertion(InsertionTask):
 
     **Touch phase**: both prongs are hidden by the plug body and the socket face at entry; the
     in-hand tilt, felt by the pads, must be corrected for both prongs to enter.
+
+    **State** (``obs_state``): ``socket_pos`` (3), the socket face's centre, and
+    ``socket_yaw`` (2), (cos, sin) of twice its yaw (half-turn symmetric). Excluded: the plug's
+    pose, which would reveal its in-hand offset and tilt (touch only).
     """
 
     name = "plug_insertion"
@@ -42,6 +46,7 @@ class PlugInsertion(InsertionTask):
     GRASP_HALF_WIDTH = BODY[1] / 2
     PLUG_PROTRUSION = (0.017, 0.022)
     SYMMETRY = 2
+    STATE_FIELDS = (("socket_pos", 3), ("socket_yaw", 2))
 
     def build_plug(self, body: mujoco.MjsBody) -> None:
         px, py, pz = self.PRONG

@@ -49,6 +49,10 @@ class PullingDoorOpen(DoorTask):
     **Touch phase**: grasp and pull. The fingers hide the knob from the workspace camera, and
     whether the knob is held or creeping out of the grasp under the drawer's friction and
     damping shows only as shear on the pads.
+
+    **State** (``obs_state``): as :class:`~tacbench.tasks._door.DoorTask`: the cabinet's
+    pose, the knob's grasp point and the drawer's opening [m]. Excluded: the slide's friction
+    and damping (felt, not seen).
     """
 
     name = "pulling_door_open"

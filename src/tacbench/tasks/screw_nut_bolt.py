@@ -98,6 +98,11 @@ class ScrewNutBolt(Task):
     then the resisting torque and the pull down while turning, as shear on the pads) and whether
     it sits square are felt, not seen; on each regrasp the pads close on two flats whose yaw
     must match the hand's.
+
+    **State** (``obs_state``): ``bolt_pos`` (3), the bolt axis on the table, and ``bolt_yaw``
+    (2), (cos, sin) of the bolt's yaw (the angle of the thread's start). Excluded: the nut's
+    pose, which would reveal its in-hand offset and tilt, and whether it has caught the thread
+    (touch only).
     """
 
     name = "screw_nut_bolt"
@@ -269,6 +274,13 @@ class ScrewNutBolt(Task):
     def _bolt_pose(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         d = world.data
         return d.mocap_pos[self._bolt_mocap].copy(), d.mocap_quat[self._bolt_mocap].copy()
+
+    STATE_FIELDS = (("bolt_pos", 3), ("bolt_yaw", 2))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        pos, quat = self._bolt_pose(world)
+        yaw = quat_yaw(quat)
+        return np.concatenate([pos, [np.cos(yaw), np.sin(yaw)]]).astype(np.float32)
 
     def _nut_in_bolt(self, world: World) -> tuple[np.ndarray, float]:
         """Nut centre in the bolt frame [m] and the nut's tilt from the bolt axis [rad]."""

@@ -53,6 +53,10 @@ class SlidingDoorOpen(DoorTask):
     **Touch phase**: grasp and slide. The hand hides the bar between the pads from the workspace
     camera, and whether the bar is held or creeping along the pads under the track's friction
     and damping shows only as shear on the pads.
+
+    **State** (``obs_state``): as :class:`~tacbench.tasks._door.DoorTask`: the frame's pose,
+    the grip bar's grasp point and the panel's opening [m]. Excluded: the slide's friction and
+    damping (felt, not seen).
     """
 
     name = "sliding_door_open"

@@ -45,6 +45,11 @@ class StackCube(Task):
 
     **Touch phase**: grasp and lift — grip force must be reached before lifting and the gripper
     partially occludes the red cube from the workspace camera during transport and release.
+
+    **State** (``obs_state``): ``pick_pos`` (3) and ``pick_yaw`` (2) of the red cube,
+    ``base_pos`` (3) and ``base_yaw`` (2) of the green one; each yaw as (cos, sin) of four times
+    the cube's yaw (a cube looks the same every quarter turn). Nothing is hidden from the camera
+    here: the grip force and the cubes' masses, which only touch tells, are not state.
     """
 
     name = "stack_cube"
@@ -93,6 +98,16 @@ class StackCube(Task):
             set_free_body(world, joint, [p[0], p[1], self.HALF], yaw_quat(yaw))
         world.forward()
         self.reset_expert()
+
+    # --- visible state ----------------------------------------------------------------------
+    STATE_FIELDS = (("pick_pos", 3), ("pick_yaw", 2), ("base_pos", 3), ("base_yaw", 2))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        d, parts = world.data, []
+        for body in (self._pick_body, self._base_body):
+            yaw = 4.0 * quat_yaw(d.xquat[body])
+            parts += [d.xpos[body], [np.cos(yaw), np.sin(yaw)]]
+        return np.concatenate(parts).astype(np.float32)
 
     # --- evaluation -------------------------------------------------------------------------
     def _poses(self, world: World):

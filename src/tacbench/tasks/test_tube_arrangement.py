@@ -16,6 +16,7 @@ from tacbench.tasks.base import (
     gripper_down_quat,
     place_in_grasp,
     pose_action,
+    quat_yaw,
     yaw_quat,
 )
 from tacbench.tasks.registry import register_task
@@ -83,6 +84,11 @@ class TestTubeArrangement(Task):
     torque (about 0.1-0.3 N m turns the tube a few degrees per 0.15 s at the 20 N grip), so the
     pivot needs only some 20 N of push; a real pad might need more, which the arm can give. The
     tube's contacts with rigid parts use a stiffer impedance (glass; see ``TUBE_SOLIMP``).
+
+    **State** (``obs_state``): ``rack_pos`` (3) and ``rack_yaw`` (2), (cos, sin) of twice the
+    rack's yaw (a row of identical cups on a rectangular plate looks the same after a half
+    turn), and ``target_pos`` (3), the green-rimmed target cup's mouth. Excluded: the tube's
+    pose, which would reveal its in-hand angle and offset (touch only).
     """
 
     __test__ = False  # not a pytest test class, despite its name
@@ -227,6 +233,14 @@ class TestTubeArrangement(Task):
         k = self._target if k is None else k
         local = np.array([self._slot_x(k), 0.0, self.RACK_TOP])
         return d.mocap_pos[self._rack_mocap] + _rot(d.mocap_quat[self._rack_mocap]) @ local
+
+    STATE_FIELDS = (("rack_pos", 3), ("rack_yaw", 2), ("target_pos", 3))
+
+    def visible_state(self, world: World) -> np.ndarray:
+        d = world.data
+        yaw = 2.0 * quat_yaw(d.mocap_quat[self._rack_mocap])
+        return np.concatenate([d.mocap_pos[self._rack_mocap], [np.cos(yaw), np.sin(yaw)],
+                               d.mocap_pos[self._mark_mocap]]).astype(np.float32)
 
     def _tube(self, world: World) -> tuple[np.ndarray, np.ndarray]:
         """Bottom tip position [m] and axis unit vector (bottom -> top) of the tube, world frame."""

@@ -28,6 +28,10 @@ class UsbInsertion(InsertionTask):
 
     **Touch phase**: as peg insertion, with a tighter fit: the in-hand tilt must be corrected to
     within about 0.02 rad for the tip to enter, and the tip is hidden inside the port.
+
+    **State** (``obs_state``): ``socket_pos`` (3), the port mouth's centre, and ``socket_yaw``
+    (2), (cos, sin) of the port's yaw (keyed: no symmetry). Excluded: the plug's pose, which
+    would reveal its in-hand offset and tilt (touch only).
     """
 
     name = "usb_insertion"
@@ -40,6 +44,7 @@ class UsbInsertion(InsertionTask):
     GRASP_HALF_WIDTH = HOUSING[1] / 2
     PLUG_PROTRUSION = (0.016, 0.021)
     SYMMETRY = 1
+    STATE_FIELDS = (("socket_pos", 3), ("socket_yaw", 2))
 
     def build_plug(self, body: mujoco.MjsBody) -> None:
         tx, ty, tz = self.TIP
