@@ -4,6 +4,7 @@ Synthetic inputs with the shapes of a preset (no dataset needed):
 
     python benchmarks/bench_policies.py --preset smoke --sensor gelsight --steps 10
     python benchmarks/bench_policies.py --preset paper --device cuda --steps 20
+    python benchmarks/bench_policies.py --preset smoke --compare-layouts   # CPU: NCHW vs NHWC vs no oneDNN
 
 Optical tactile (``gelsight``) gives two (3, h, w) tactile images, ``flexitac`` two (1, 16, 16)
 maps. Prints one JSON line per architecture.
@@ -82,6 +83,37 @@ def bench(name: str, preset: str, sensor: str, steps: int, device: torch.device)
             "ddim_steps": cfg.policy_cfg.infer_steps, "action_chunk": spec.action_horizon}
 
 
+def compare_layouts(name: str, preset: str, sensor: str, rounds: int) -> dict:
+    """Training steps/s on CPU with image inputs in contiguous NCHW (what the library feeds),
+    channels-last NHWC (what a permuted (H, W, C) frame is), and with oneDNN disabled; the
+    variants alternate step by step in one process (median per variant)."""
+    cfg = PRESETS[preset](name)
+    spec = spec_for(cfg, sensor)
+    torch.manual_seed(0)
+    policy = make_policy(name, spec, cfg.policy_cfg)
+    opt = torch.optim.AdamW(policy.trainable_parameters(), lr=cfg.lr)
+    nchw = batch(spec, cfg.batch_size, torch.device("cpu"))
+    nhwc = {"obs": {k: v.movedim(2, -1).contiguous().movedim(-1, 2) if spec.obs[k].kind == "image" else v
+                    for k, v in nchw["obs"].items()}, "action": nchw["action"]}
+    variants = {"nchw": (nchw, True), "nhwc": (nhwc, True), "nchw_onednn_off": (nchw, False)}
+    times: dict[str, list[float]] = {v: [] for v in variants}
+    for r in range(rounds + 1):
+        for v, (data, onednn) in variants.items():
+            with torch.backends.mkldnn.flags(enabled=onednn):
+                t0 = time.perf_counter()
+                loss = policy.loss(data)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                if r:
+                    times[v].append(time.perf_counter() - t0)
+    rate = {v: 1.0 / sorted(t)[len(t) // 2] for v, t in times.items()}
+    return {"policy": name, "preset": preset, "sensor": sensor, "threads": torch.get_num_threads(),
+            **{f"{v}_steps_per_s": round(x, 2) for v, x in rate.items()},
+            "nchw_over_nhwc": round(rate["nchw"] / rate["nhwc"], 2),
+            "nchw_over_onednn_off": round(rate["nchw"] / rate["nchw_onednn_off"], 2)}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--preset", choices=sorted(PRESETS), default="smoke")
@@ -90,8 +122,15 @@ def main() -> None:
     p.add_argument("--policies", default=",".join(list_policies()))
     p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--compare-layouts", action="store_true",
+                   help="CPU: NCHW vs channels-last input vs oneDNN disabled, side by side")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
+    if args.compare_layouts:
+        for name in args.policies.split(","):
+            for sensor in ("gelsight", "flexitac"):
+                print(json.dumps(compare_layouts(name, args.preset, sensor, args.steps)), flush=True)
+        return
     for name in args.policies.split(","):
         print(json.dumps(bench(name, args.preset, args.sensor, args.steps, torch.device(args.device))), flush=True)
 

@@ -196,6 +196,9 @@ def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
             c[:, 0, 0] = np.arange(m)  # candidate i moves by i along x
             return c
 
+        def executed(self, action):
+            self.calls += 1
+
     class Predictor:
         size = (8, 8)
 
@@ -217,8 +220,10 @@ def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
 
     env = Env()
     goal = np.full((8, 8, 3), int(0.3 * 255), np.uint8)  # nearest: candidate 3
-    planned_episode(env, 0, Runner(), goal, Predictor(), candidates=5, horizon=4, max_steps=2)
+    runner = Runner()
+    planned_episode(env, 0, runner, goal, Predictor(), candidates=5, horizon=4, max_steps=2)
     assert [a[0] for a in env.actions] == [1.0, 1.0]  # candidate 3's first action, clipped to the space
+    assert runner.calls == 2  # the runner is told each executed action (gripper hysteresis state)
 
 
 def test_wm_report_tables_3_to_5(tmp_path):
