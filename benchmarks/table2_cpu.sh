@@ -1,33 +1,50 @@
 #!/usr/bin/env bash
-# First CPU Table 2: smoke preset, two tasks, the four architectures, 3 evaluation seeds.
+# CPU Table 2 with the `cpu` recipe: per task, a noise-injected FlexiTac collection with the
+# visible state and no camera; every architecture trained with the `cpu` preset; the touch
+# ablation (--modalities proprio: state + proprio only) for ABLATE policies; 3 seeds x EPS
+# episodes each. Resumable: rerun the same command to continue. Finished collections are
+# reopened, trainings resume from their last checkpoint (or return at once when done) and
+# evaluations whose results file exists are skipped, so the table can fill in over several
+# sessions. JOBS trainings run side by side (one torch thread each).
 # Usage: bash benchmarks/table2_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
-# Each task runs as its own stream (collect -> train x4 -> eval x4); the two streams run side by
-# side, one torch thread each. Writes OUT/table2.md and OUT/table2.csv.
+# Writes OUT/table2.md and OUT/table2.csv from whatever evaluations exist.
 set -euo pipefail
-OUT=${1:-runs/table2}
-EPS=${2:-10}
-DEMOS=${DEMOS:-50}
-SENSOR=${SENSOR:-flexitac}
-TASKS=${TASKS:-"stack_cube peg_insertion"}
-POLICIES=${POLICIES:-"transformer early_fusion cp cma"}
+OUT=${1:-runs/table2_cpu}
+EPS=${2:-20}
+export OUT EPS
+export DEMOS=${DEMOS:-100} NOISE=${NOISE:-0.1} SENSOR=${SENSOR:-flexitac} STEPS=${STEPS:-}
+TASKS=${TASKS:-"stack_cube peg_insertion ball_classification gears_assembly"}
+POLICIES=${POLICIES:-"transformer early_fusion cma cp"}
+ABLATE=${ABLATE:-"transformer"}
+JOBS=${JOBS:-2}
 export OMP_NUM_THREADS=1
 mkdir -p "$OUT"
 
-stream() {
-  local task=$1 dir=$OUT/$1
-  mkdir -p "$dir"
-  tacbench collect --task "$task" --sensor "$SENSOR" --episodes "$DEMOS" --workers 1 \
-    --env-option "camera_size=(64,64)" --out "$dir/data" --no-progress > "$dir/collect.log" 2>&1
-  for p in $POLICIES; do
-    tacbench train --policy "$p" --data "$dir/data" --preset smoke --out "$dir/$p" --device cpu \
-      --no-progress > "$dir/train_$p.log" 2>&1
-    tacbench eval --run "$dir/$p" --episodes "$EPS" --seeds 3 --video-episodes 1 \
-      --out "$dir/eval_$p.json" --no-progress > "$dir/eval_$p.log" 2>&1
-  done
-}
+for t in $TASKS; do
+  mkdir -p "$OUT/$t"
+  tacbench collect --task "$t" --sensor "$SENSOR" --episodes "$DEMOS" --workers "$JOBS" --action-noise "$NOISE" \
+    --env-option obs_state=True --env-option observe_rgb=False --out "$OUT/$t/data" --no-progress \
+    > "$OUT/$t/collect.json" 2> "$OUT/$t/collect.log"
+done
 
-pids=()
-for t in $TASKS; do stream "$t" & pids+=($!); done
-for pid in "${pids[@]}"; do wait "$pid"; done
-tacbench report "$OUT"/*/eval_*.json --out-md "$OUT/table2.md" --out-csv "$OUT/table2.csv"
+job() {  # job TASK POLICY VARIANT (all | notouch)
+  local task=$1 policy=$2 variant=$3 dir=$OUT/$1/$2 extra=()
+  if [ "$variant" = notouch ]; then dir=$dir-notouch; extra=(--modalities proprio); fi
+  [ -n "$STEPS" ] && extra+=(--steps "$STEPS")
+  [ -f "$dir/eval.json" ] && return 0
+  tacbench train --policy "$policy" --data "$OUT/$task/data" --preset cpu --out "$dir" --device cpu \
+    --no-progress "${extra[@]}" > "$dir.train.log" 2>&1
+  tacbench eval --run "$dir" --episodes "$EPS" --seeds 3 --video-episodes 1 --out "$dir/eval.json" \
+    --no-progress > "$dir.eval.log" 2>&1
+}
+export -f job
+
+{  # the first policy on every task, then its touch ablation, then the other policies
+  first=${POLICIES%% *}
+  for t in $TASKS; do echo "$t $first all"; done
+  for p in $ABLATE; do for t in $TASKS; do echo "$t $p notouch"; done; done
+  for p in ${POLICIES#"$first"}; do for t in $TASKS; do echo "$t $p all"; done; done
+} | xargs -P "$JOBS" -L 1 bash -c 'job "$@" || echo "job $* failed (see its logs)" >&2' _
+
+tacbench report "$OUT" --out-md "$OUT/table2.md" --out-csv "$OUT/table2.csv"
 cat "$OUT/table2.md"

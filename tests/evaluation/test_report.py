@@ -109,3 +109,17 @@ def test_report_cli_writes_files(results_dir, tmp_path, capsys):
     md, text = report(results_dir)
     assert md_path.read_text() == md and csv_path.read_text() == text
     assert capsys.readouterr().out == md
+
+
+def test_cells_show_the_95_percent_interval_when_results_have_one(tmp_path):
+    from tacbench._protocol import seed_stats
+
+    r = _result("stack_cube", "cma", [0.5, 0.6, 0.7])
+    r["success_at_end"] = seed_stats([0.5, 0.6, 0.7])
+    lo, hi = r["success_at_end"]["ci95"]
+    (tmp_path / "a.json").write_text(json.dumps(r))
+    md, table_csv = report(tmp_path)
+    assert f"60.0 ± 10.0 [{100 * lo:.0f}, {100 * hi:.0f}]" in md and "95% t-interval" in md
+    row = next(csv.DictReader(io.StringIO(table_csv)))
+    assert float(row["cma ci95_lo"]) == pytest.approx(100 * lo, abs=0.01)
+    assert float(row["cma ci95_hi"]) == pytest.approx(100 * hi, abs=0.01)

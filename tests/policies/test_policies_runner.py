@@ -68,3 +68,15 @@ def test_corruption_zeroes_only_the_named_stream(tiny_run):
     runner = PolicyRunner.from_run(tiny_run, RunnerConfig(n_action_steps=4, corrupt=(("touch", "zero"),)))
     assert runner.act({k: np.zeros(f.stored_shape, np.float32 if f.kind != "image" else np.uint8)
                        for k, f in spec.obs.items()}).shape == (7,)
+
+
+def test_the_runs_receding_horizon_is_the_default(tiny_store, tmp_path):
+    """TrainConfig.n_action_steps (set per preset) is what from_run executes unless overridden;
+    capped at the chunk's future part (Ta=8, offset -1: 7)."""
+    for chosen, expect in ((3, 3), (15, 7)):
+        cfg = TrainConfig(policy="transformer", policy_cfg=tiny_config("transformer"), data=str(tiny_store),
+                          out=str(tmp_path / f"r{chosen}"), steps=1, batch_size=4, action_horizon=8,
+                          progress=False, n_action_steps=chosen)
+        run(cfg)
+        assert PolicyRunner.from_run(cfg.out).cfg.n_action_steps == expect
+        assert PolicyRunner.from_run(cfg.out, RunnerConfig(n_action_steps=2)).cfg.n_action_steps == 2

@@ -31,7 +31,10 @@ def _cfg(store, out, policy="early_fusion", **kw):
 
 
 def test_presets_are_frozen_and_serialise():
-    for preset in (smoke, paper):
+    from tacbench.policies.train import PRESETS
+
+    assert set(PRESETS) == {"smoke", "cpu", "paper"}
+    for preset in PRESETS.values():
         cfg = preset("cma", data="d", out="o", steps=7)
         assert cfg.steps == 7 and cfg.policy_cfg.gates
         with pytest.raises(dataclasses.FrozenInstanceError):

@@ -73,8 +73,8 @@ class EvalConfig:
         device: torch device of the policy.
         corrupt: test-time stream corruption, (modality, ``zero`` | ``noise``) pairs, passed
             to ``RunnerConfig.corrupt``.
-        n_action_steps: actions executed per sampled chunk (default: 8, capped at the
-            chunk's future part).
+        n_action_steps: actions executed per sampled chunk (default: the run's
+            ``TrainConfig.n_action_steps``, chosen per preset; capped at the chunk's future part).
         env_options: ``tacbench.make`` keyword arguments as (name, value) pairs (default:
             those the training data was collected with).
         backend: ``"process"`` (local worker processes) or ``"ray"`` (Ray tasks).
@@ -183,7 +183,7 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
     env_options = (_tuple_options(meta.get("env_options", [])) if cfg.env_options is None
                    else _tuple_options(cfg.env_options))
     future = spec.action_horizon + spec.action_offset
-    n_act = cfg.n_action_steps if cfg.n_action_steps is not None else min(8, future)
+    n_act = cfg.n_action_steps if cfg.n_action_steps is not None else min(train_cfg.n_action_steps, future)
     mods = {m for m, _ in cfg.corrupt}
     from tacbench.policies.encoders import modality_keys
 

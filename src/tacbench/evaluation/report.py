@@ -112,18 +112,20 @@ def _cell(r: dict[str, Any] | None) -> str:
     if r is None:
         return MISSING
     s = r["success_at_end"]
-    return f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}"
+    ci = s.get("ci95")
+    return f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" + (f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]" if ci else "")
 
 
 def report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
     """(Markdown, CSV) of the results in ``paths`` (files and/or directories) in the Table 2
-    layout: success-at-end mean ± std over seeds, percent."""
+    layout: success-at-end mean ± std over seeds and the 95% t-interval over seeds, percent."""
     results = load_results(paths) if results is None else results
     rows, archs, cells = table(results)
     n_seeds = sorted({r["seeds"] for r in results})
     n_eps = sorted({r["episodes_per_seed"] for r in results})
     caption = ("Success rate at episode end, % (mean ± std over "
-               f"{'/'.join(map(str, n_seeds))} seeds x {'/'.join(map(str, n_eps))} episodes; {PROTOCOL}).")
+               f"{'/'.join(map(str, n_seeds))} seeds x {'/'.join(map(str, n_eps))} episodes, [95% t-interval over "
+               f"seeds]; {PROTOCOL}).")
     md = [caption, "",
           "| task | " + " | ".join(archs) + " |", "|---|" + "---|" * len(archs)]
     current = None
@@ -134,13 +136,17 @@ def report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any
         md.append(f"| {name} | " + " | ".join(_cell(cells.get((name, a))) for a in archs) + " |")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["category", "task"] + [f"{a} {stat}" for a in archs for stat in ("mean", "std")])
+    w.writerow(["category", "task"] + [f"{a} {stat}" for a in archs for stat in ("mean", "std", "ci95_lo", "ci95_hi")])
     for cat, name in rows:
         vals = []
         for a in archs:
             r = cells.get((name, a))
-            vals += ["", ""] if r is None else [f"{100 * r['success_at_end']['mean']:.2f}",
-                                                f"{100 * r['success_at_end']['std']:.2f}"]
+            if r is None:
+                vals += [""] * 4
+                continue
+            s, ci = r["success_at_end"], r["success_at_end"].get("ci95") or ["", ""]
+            vals += [f"{100 * s['mean']:.2f}", f"{100 * s['std']:.2f}",
+                     *(f"{100 * c:.2f}" if c != "" else "" for c in ci)]
         w.writerow([cat, name] + vals)
     return "\n".join(md) + "\n", buf.getvalue()
 

@@ -56,8 +56,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a visuotactile diffusion policy on an episode store")
     p.add_argument("--policy", required=True, help="architecture: transformer, early_fusion, cp, cma")
     p.add_argument("--data", required=True, help="episode store directory (tacbench collect --out)")
-    p.add_argument("--preset", choices=("smoke", "paper"), default="smoke",
-                   help="smoke: small, CPU in minutes; paper: full resolution, standard sizes (GPU)")
+    p.add_argument("--preset", choices=("smoke", "cpu", "paper"), default="smoke",
+                   help="smoke: small, CPU in minutes; cpu: the CPU recipe (state + touch stores, tens of "
+                        "minutes); paper: full resolution, standard sizes (GPU)")
     p.add_argument("--out", required=True, help="run directory (resumed if it holds a checkpoint)")
     p.add_argument("--steps", type=int, default=None, help="override the preset's number of steps")
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's batch size")

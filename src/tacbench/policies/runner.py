@@ -12,6 +12,7 @@ normaliser's rule), and the gripper, binary in the env, is decoded as binary wit
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -29,7 +30,9 @@ from tacbench.policies.encoders import modality_keys
 class RunnerConfig:
     """Attributes:
         n_action_steps: actions executed per sampled chunk (receding horizon); at most
-            Ta + action_offset (the chunk's future part).
+            Ta + action_offset (the chunk's future part). None: the run's
+            ``TrainConfig.n_action_steps`` with :meth:`PolicyRunner.from_run`, else 8 (both
+            capped at the chunk's future part).
         seed: seeds the DDIM initial noise (the same seed gives the same actions).
         corrupt: test-time stream corruption: modality (vision, touch, proprio) -> ``zero`` or
             ``noise`` (uniform noise in the input's value range, images [0, 1]).
@@ -42,7 +45,7 @@ class RunnerConfig:
             than this (0 = a plain threshold at the midpoint; must be in [0, 1)).
     """
 
-    n_action_steps: int = 8
+    n_action_steps: int | None = None
     seed: int = 0
     corrupt: tuple[tuple[str, str], ...] = ()
     device: str = "cpu"
@@ -128,6 +131,9 @@ class PolicyRunner:
         self.policy, self.spec, self.normalizer, self.cfg = policy.eval(), spec, normalizer, cfg
         self.first = -spec.action_offset
         future = spec.action_horizon - self.first
+        if cfg.n_action_steps is None:
+            cfg = dataclasses.replace(cfg, n_action_steps=min(8, future))
+        self.cfg = cfg
         if not 1 <= cfg.n_action_steps <= future:
             raise ValueError(f"n_action_steps must be in [1, {future}] (action horizon {spec.action_horizon}, "
                              f"offset {spec.action_offset}), got {cfg.n_action_steps}")
@@ -150,6 +156,10 @@ class PolicyRunner:
         from tacbench.policies.train import load_policy
 
         policy, info = load_policy(run, ema=ema, device=cfg.device)
+        if cfg.n_action_steps is None:
+            spec = info["spec"]
+            cfg = dataclasses.replace(cfg, n_action_steps=min(info["train_cfg"].n_action_steps,
+                                                              spec.action_horizon + spec.action_offset))
         return cls(policy, info["spec"], info["normalizer"], cfg)
 
     def reset(self) -> None:

@@ -46,7 +46,8 @@ torch = require("torch", "policy training")
 CONFIG_FILE = "config.json"
 # Fields that may change when a run is resumed (they do not change what is computed, or, for
 # `steps`, extend the run: the cosine schedule is stretched to the new length).
-_RESUMABLE = {"steps", "stop_at", "progress", "num_workers", "device", "checkpoint_every", "log_every", "out"}
+_RESUMABLE = {"steps", "stop_at", "progress", "num_workers", "device", "checkpoint_every", "log_every", "out",
+              "n_action_steps"}
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,9 @@ class TrainConfig:
         progress: show a tqdm bar with the loss and steps/s.
         init_from: run directory whose final weights initialise the model (matching names only),
             e.g. CP experts trained before retraining only the router.
+        n_action_steps: actions executed per sampled chunk when the run is evaluated (the
+            receding horizon ``tacbench eval`` and ``PolicyRunner.from_run`` use by default;
+            not used in training). Each preset sets it from measured closed-loop results.
     """
 
     policy: str = "early_fusion"
@@ -105,6 +109,7 @@ class TrainConfig:
     log_every: int = 10
     progress: bool = True
     init_from: str = ""
+    n_action_steps: int = 8
 
 
 def _policy_cfg(policy: str, encoder: EncoderConfig, down_dims: tuple[int, ...], n_layers: int, **kw) -> PolicyConfig:
@@ -135,7 +140,22 @@ def paper(policy: str = "early_fusion", data: str = "", out: str = "", **overrid
     return dataclasses.replace(cfg, **overrides)
 
 
-PRESETS = {"smoke": smoke, "paper": paper}
+def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides) -> TrainConfig:
+    """The CPU recipe (benchmarks/RESULTS.md, "CPU recipe"): for stores collected with the
+    visible state and touch and without the camera (``--env-option obs_state=True --env-option
+    observe_rgb=False --action-noise 0.1``), so the policy conditions on state + proprio + touch
+    and the touch ablation (``--modalities proprio``) isolates touch exactly. Small encoders
+    (d=64, 16-channel pressure-map encoder), a 64-128-256 UNet (2-layer transformers), batch 64,
+    lr 1e-3, 6000 steps (about 20-30 minutes on one CPU thread)."""
+    enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
+    cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (64, 128, 256), 2, infer_steps=10),
+                      data=data, out=out, preset="cpu", steps=6000, batch_size=64, lr=1e-3, warmup_steps=200,
+                      ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32), checkpoint_every=1000,
+                      n_action_steps=8)
+    return dataclasses.replace(cfg, **overrides)
+
+
+PRESETS = {"smoke": smoke, "cpu": cpu, "paper": paper}
 
 
 # --- serialisation -------------------------------------------------------------------------------
