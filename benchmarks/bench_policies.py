@@ -97,8 +97,16 @@ def compare_layouts(name: str, preset: str, sensor: str, rounds: int) -> dict:
                     for k, v in nchw["obs"].items()}, "action": nchw["action"]}
     variants = {"nchw": (nchw, True), "nhwc": (nhwc, True), "nchw_onednn_off": (nchw, False)}
     times: dict[str, list[float]] = {v: [] for v in variants}
+    import tacbench.policies.encoders as enc_mod
+    import tacbench.policies.heads as head_mod
+
+    dense = enc_mod.dense
     for r in range(rounds + 1):
         for v, (data, onednn) in variants.items():
+            # "nhwc" measures raw channels-last convolutions: the library's conversion to NCHW
+            # (tacbench._torch.dense) is bypassed for it (safe here: the smoke sizes have >= 8
+            # channels wherever a strided 1x1 convolution sits)
+            enc_mod.dense = head_mod.dense = (lambda x: x) if v == "nhwc" else dense
             with torch.backends.mkldnn.flags(enabled=onednn):
                 t0 = time.perf_counter()
                 loss = policy.loss(data)
@@ -107,6 +115,7 @@ def compare_layouts(name: str, preset: str, sensor: str, rounds: int) -> dict:
                 opt.step()
                 if r:
                     times[v].append(time.perf_counter() - t0)
+    enc_mod.dense = head_mod.dense = dense
     rate = {v: 1.0 / sorted(t)[len(t) // 2] for v, t in times.items()}
     return {"policy": name, "preset": preset, "sensor": sensor, "threads": torch.get_num_threads(),
             **{f"{v}_steps_per_s": round(x, 2) for v, x in rate.items()},
