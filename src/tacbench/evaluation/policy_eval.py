@@ -253,7 +253,10 @@ def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
     obs, inf = env.reset(seed=seed)
     runner.reset()
     low, high = env.action_space.low, env.action_space.high
-    frames = [compose_frame(obs)] if record else None
+    # A policy without the camera (e.g. the visible-state recipe) still gets a camera view in
+    # its videos: the env renders one for the video only.
+    view = (lambda o: compose_frame(o, None if "rgb" in o else env.render())) if record else None
+    frames = [view(obs)] if record else None
     total, steps, unstable = 0.0, 0, False
     for _ in range(spec["max_steps"]):
         action = np.clip(runner.act(obs), low, high)
@@ -261,7 +264,7 @@ def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
         total += float(reward)
         steps += 1
         if record:
-            frames.append(compose_frame(obs))
+            frames.append(view(obs))
         unstable = bool(inf.get("sim_unstable", False))
         if terminated or truncated or unstable:
             break
