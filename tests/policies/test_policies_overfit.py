@@ -26,7 +26,7 @@ def test_one_demonstration_overfit_succeeds_closed_loop(tmp_path):
                           progress=False, env_options=opts))
     rec = EpisodeStore.open(tmp_path / "ds").episodes()[0]
     demo = EpisodeStore.open(tmp_path / "ds").read_episode(rec)
-    assert np.all(demo["action"][:, 3:5] == 0) and set(np.unique(demo["action"][:, 6])) == {-1.0, 1.0}
+    assert np.abs(demo["action"][:, 3:5]).max() < 1e-9 and set(np.unique(demo["action"][:, 6])) == {-1.0, 1.0}
     run(cpu("transformer", data=str(tmp_path / "ds"), out=str(tmp_path / "run"), progress=False))
     runner = PolicyRunner.from_run(str(tmp_path / "run"))  # the preset's receding horizon
     env = tacbench.make("stack_cube", sensor="none", terminate_on_success=True, **dict(opts))
@@ -38,6 +38,6 @@ def test_one_demonstration_overfit_succeeds_closed_loop(tmp_path):
         if terminated or truncated:
             break
     actions = np.array(actions)
-    assert np.all(actions[:, 3:5] == 0.0)  # roll and pitch: exactly the demonstration's constant
+    assert np.abs(actions[:, 3:5]).max() < 1e-9  # roll and pitch: the demonstrations' constant (0 to 1e-15)
     assert set(np.unique(actions[:, 6])) <= {-1.0, 1.0}  # binary gripper
     assert info["success"], f"no held success after {len(actions)} steps (demonstration: {rec.length})"

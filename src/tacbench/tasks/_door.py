@@ -102,7 +102,8 @@ class DoorTask(Task):
         FRAME_X, FRAME_Y, FRAME_YAW: ranges of the door frame's pose on the table.
         HANDLE_OFFSET: range of the handle's shift along the door body's y axis.
         FRICTIONLOSS, DAMPING: ranges of the joint's Coulomb friction and viscous damping.
-        PULL_SPEED: expert pull speed as a fraction of the per-step limits (1 cm, 0.05 rad).
+        PULL_SPEED: expert pull speed along the door's path as a fraction of the per-step limits
+            (1 cm, 0.05 rad); errors off the path are corrected at the full limits.
         PULL_LEAD: how far [joint units] ahead of the current opening the expert aims.
 
     **State** (``obs_state``): ``frame_pos`` (3) and ``frame_yaw`` (2, cos and sin) of the door
@@ -267,8 +268,8 @@ class DoorTask(Task):
         q = self.opening(world)
         phase = self.expert_phase
 
-        def reached(pos, tol):
-            return np.linalg.norm(target - pos) < 1e-3 and np.linalg.norm(tcp - pos) < tol
+        def reached(pos, tol):  # 3 mm: executed noise keeps the target off the goal by ~2 mm
+            return np.linalg.norm(target - pos) < 3e-3 and np.linalg.norm(tcp - pos) < tol
 
         if phase == "reach":
             goal = site_p + np.array([0.0, 0.0, self.PREGRASP_HEIGHT])
@@ -279,27 +280,28 @@ class DoorTask(Task):
             act = pose_action(world, site_p, hand_q, close=False, speed=0.6)
             if reached(site_p, 0.004):
                 self._advance()
-        elif phase == "grasp":
-            act = pose_action(world, target, target_q, close=True)
+        elif phase == "grasp":  # close on the grasp site, kept on it (closed loop)
+            act = pose_action(world, site_p, hand_q, close=True)
             self._counter += 1
             if self._counter >= self.GRASP_STEPS:
-                # Keep the hand where it closed, relative to the grasp site, while pulling.
-                inv = quat_conj(site_q)
-                self._rel_pos = quat_rotate(inv, target - site_p)
-                self._rel_quat = quat_mul(inv, target_q)
+                # Keep the hand on the grasp site, turned as it grasped, while pulling.
+                self._rel_quat = quat_mul(quat_conj(site_q), hand_q)
                 self._advance()
         elif phase == "pull":
             # The goal leads the door by PULL_LEAD: the pull force stays bounded if the door lags,
             # and the door still reaches the target when the handle has crept in the grasp.
+            # A hand pushed off the path (executed noise) comes back without slowing the pull.
             gp, gq = self.grasp_pose(world, self.PULL_LEAD)
             goal_q = quat_mul(gq, self._rel_quat) if self.follow_yaw else target_q
-            goal = gp + quat_rotate(gq, self._rel_pos)
-            act = pose_action(world, goal, goal_q, close=True, speed=self.PULL_SPEED)
+            turn = d.xaxis[self._joint] if self.JOINT_TYPE == "hinge" else None
+            act = path_action(world, gp, goal_q, gp - site_p, turn, self.PULL_SPEED)
             self._counter = 0 if is_grasped(world, self._handle) else self._counter + 1
             if q >= self.EXPERT_TARGET:
                 self._advance()
             elif self._counter > self.LOST_STEPS:
-                self._goto("reach")  # the handle slipped out: open, back off and grasp again
+                # The handle slipped out: open, go back over it where the door now is (reach
+                # and descend aim at the current grasp site) and grasp again from this opening.
+                self._goto("reach")
         elif phase == "release":
             act = pose_action(world, target, target_q, close=False)
             self._counter += 1
@@ -313,24 +315,37 @@ class DoorTask(Task):
     # --- internal state ---------------------------------------------------------------------
     def reset_expert(self) -> None:
         super().reset_expert()
-        self._rel_pos = np.zeros(3)
         self._rel_quat = np.array([1.0, 0.0, 0.0, 0.0])
 
     def get_state(self) -> dict[str, Any]:
         return {
             **super().get_state(),
-            "rel_pos": self._rel_pos.tolist(),
             "rel_quat": self._rel_quat.tolist(),
             "params": dict(self._params),
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
         super().set_state(state)
-        self._rel_pos = np.array(state["rel_pos"], dtype=float)
         self._rel_quat = np.array(state["rel_quat"], dtype=float)
         self._params = {k: float(v) for k, v in state["params"].items()}
         self._apply_params()
         self._world.forward()  # the handle's place on the door is part of the model
+
+
+def path_action(world: World, pos: np.ndarray, quat: np.ndarray, along: np.ndarray, axis: np.ndarray | None,
+                speed: float) -> np.ndarray:
+    """Closing-gripper action towards (pos, quat) that moves along the direction ``along`` and
+    turns about the unit ``axis`` (None: no turn along the path) at most ``speed`` of the
+    per-step limits, and takes out the rest of the error, off the path (a hand pushed aside),
+    at up to the full limits: the correction does not slow the pull."""
+    act = pose_action(world, pos, quat, close=True, speed=np.inf)
+    for part, u in ((act[:3], along), (act[3:6], axis)):
+        u = np.zeros(3) if u is None else np.asarray(u, dtype=float) / np.linalg.norm(u)
+        par = float(part @ u)
+        off = part - par * u
+        part[:] = off / max(1.0, float(np.linalg.norm(off))) + np.clip(par, -speed, speed) * u
+    act[:6] = np.clip(act[:6], -1.0, 1.0)
+    return act
 
 
 def add_grasp_site(door: mujoco.MjsBody, pos, hand_yaw: float) -> None:

@@ -48,8 +48,11 @@ class HingeDoorOpen(DoorTask):
     **Expert** (phases reach, descend, grasp, pull, release, retreat): over the knob with the
     fingers across it, down, close, then follow the knob's arc: its goal is the grasp pose of
     the door turned 0.10 rad further than now, position and yaw together (the hand turns with
-    the door), at 2.5 mm and 0.0125 rad per step; to 70 degrees, let go, lift. If the knob slips
-    out of the grasp for more than 3 steps it grasps again.
+    the door), at 2.5 mm and 0.0125 rad per step along the arc; to 70 degrees, let go, lift.
+    Each step aims at the knob's current grasp pose, and a hand pushed off the arc (e.g. by
+    executed action noise) is brought back at the full step limits without slowing the swing.
+    On a lost grasp (the pads off the knob for more than 3 steps: it slipped out) it opens, goes
+    back over the knob where the door now stands, grasps again and swings on from that angle.
 
     **Touch phase**: grasp and swing. The fingers hide the knob from the workspace camera, and
     whether it is held, creeping along the pads, or twisting in the grasp while the door turns

@@ -44,7 +44,11 @@ class PullingDoorOpen(DoorTask):
     **Expert** (phases reach, descend, grasp, pull, release, retreat): over the knob with the
     fingers across it, down, close, then pull along the slide at 1.5 mm per step, aiming
     10 mm ahead of the current opening so that the pull force stays bounded; to 120 mm, let go,
-    lift. If the knob slips out of the grasp for more than 3 steps it grasps again.
+    lift. Each step aims at the knob's current grasp point, and a hand pushed off the slide's
+    line (e.g. by executed action noise) is brought back at the full step limits without
+    slowing the pull. On a lost grasp (the pads off the knob for more than 3 steps: it slipped
+    out) it opens, goes back over the knob where the drawer now is, grasps again and pulls on
+    from that opening.
 
     **Touch phase**: grasp and pull. The fingers hide the knob from the workspace camera, and
     whether the knob is held or creeping out of the grasp under the drawer's friction and

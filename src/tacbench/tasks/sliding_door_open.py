@@ -47,8 +47,11 @@ class SlidingDoorOpen(DoorTask):
 
     **Expert** (phases reach, descend, grasp, pull, release, retreat): over the bar with the
     fingers across it, down, close, then slide along the track at 1.5 mm per step, aiming 10 mm
-    ahead of the current opening so that the force stays bounded; to 120 mm, let go, lift. If the
-    bar slips out of the grasp for more than 3 steps it grasps again.
+    ahead of the current opening so that the force stays bounded; to 120 mm, let go, lift. Each
+    step aims at the bar's current grasp point, and a hand pushed off the track (e.g. by
+    executed action noise) is brought back at the full step limits without slowing the slide.
+    On a lost grasp (the pads off the bar for more than 3 steps: it slipped out) it opens, goes
+    back over the bar where the panel now is, grasps again and slides on from that opening.
 
     **Touch phase**: grasp and slide. The hand hides the bar between the pads from the workspace
     camera, and whether the bar is held or creeping along the pads under the track's friction
