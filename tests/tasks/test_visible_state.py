@@ -27,7 +27,10 @@ def _make(task, **kw):
 
 
 def _state(env):
-    return np.asarray(env.task.visible_state(env.world), np.float32)
+    """The env's ``state`` observation of the current world (visible state + TCP-relative)."""
+    from tacbench.envs.env import _state_obs
+
+    return _state_obs(env.task, env.world)
 
 
 def _free(env, joint):
@@ -107,7 +110,10 @@ def _visible(task, env):
 
 
 def _check(env, state):
-    assert state.shape == (env.task.state_dim(),)
+    from tacbench.envs.env import state_layout
+
+    assert state.shape == (sum(n for _, n in state_layout(env.task)),)
+    assert state[: env.task.state_dim()].tolist() == np.asarray(env.task.visible_state(env.world), np.float32).tolist()
     assert state.dtype == np.float32
     assert np.all(np.isfinite(state))
     assert env.observation_space["state"].contains(state)
@@ -170,3 +176,20 @@ def test_no_state_by_default(task):
     obs, _ = env.reset(seed=0)
     assert "state" not in obs and "state" not in env.observation_space.spaces
     env.close()
+
+
+@pytest.mark.parametrize("task", ["stack_cube", "peg_insertion", "ball_classification"])
+def test_positions_relative_to_the_tcp_follow_the_hand(task):
+    from tacbench.envs.env import state_layout
+
+    env = _make(task)
+    obs, _ = env.reset(seed=0)
+    names = [n for n, _ in state_layout(env.task)]
+    offsets = np.cumsum([0] + [k for _, k in state_layout(env.task)])
+    tcp = obs["proprio"][14:17]
+    rel = [n for n in names if n.endswith("_from_tcp")]
+    assert rel and len(rel) == sum(1 for n, k in env.task.STATE_FIELDS if k == 3 and n.endswith("_pos"))
+    for n in rel:
+        i, j = names.index(n), names.index(n[: -len("_from_tcp")])
+        np.testing.assert_allclose(obs["state"][offsets[i]:offsets[i] + 3],
+                                   obs["state"][offsets[j]:offsets[j] + 3] - tcp, atol=1e-6)

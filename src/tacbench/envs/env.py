@@ -30,7 +30,8 @@ class EnvConfig:
         max_episode_steps: episode length in control steps (default: the task's).
         terminate_on_success: end the episode once success has held.
         obs_state: add ``obs["state"]``, the task's visible low-dimensional state (object,
-            goal and fixture poses a perfect camera could see; see ``Task.STATE_FIELDS``).
+            goal and fixture poses a perfect camera could see; see ``Task.STATE_FIELDS``) and
+            each visible position relative to the TCP (:func:`state_layout`).
     """
 
     sensor: str = "none"
@@ -39,6 +40,29 @@ class EnvConfig:
     max_episode_steps: int | None = None
     terminate_on_success: bool = False
     obs_state: bool = False
+
+
+def state_layout(task) -> tuple[tuple[str, int], ...]:
+    """Fields of the ``state`` observation: the task's ``STATE_FIELDS``, then, for every 3-D
+    position field (a name ending in ``_pos``), the same position relative to the TCP,
+    ``<name>_from_tcp`` [m, world frame]. The relative positions are derived from the visible
+    state and the proprioception only (they reveal nothing hidden); they make reaching a
+    target a translation-invariant function, which a small policy learns from far fewer
+    demonstrations (the ManiSkill convention of ``tcp_to_obj_pos``)."""
+    fields = tuple(task.STATE_FIELDS)
+    rel = tuple((f"{n}_from_tcp", 3) for n, size in fields if size == 3 and n.endswith("_pos"))
+    return fields + rel
+
+
+def _state_obs(task, world) -> np.ndarray:
+    visible = np.asarray(task.visible_state(world), np.float64)
+    tcp = world.ee_pose()[0]
+    parts, i = [visible], 0
+    for name, size in task.STATE_FIELDS:
+        if size == 3 and name.endswith("_pos"):
+            parts.append(visible[i : i + 3] - tcp)
+        i += size
+    return np.concatenate(parts).astype(np.float32)
 
 
 def make_config(sensor: str = "none", **kwargs: Any) -> EnvConfig:
@@ -70,7 +94,8 @@ class TacBenchEnv(gym.Env):
     ``proprio`` (22,) float32 = arm joint positions [rad] (7), joint velocities [rad/s] (7),
     TCP position [m] (3) and quaternion w, x, y, z (4), gripper opening [m] (1);
     ``tactile_left`` / ``tactile_right`` from the chosen sensor (absent for ``sensor="none"``);
-    ``state`` (opt-in, ``obs_state=True``): the task's visible low-dimensional state.
+    ``state`` (opt-in, ``obs_state=True``): the task's visible low-dimensional state and the
+    TCP-relative positions derived from it (:func:`state_layout`).
 
     Actions: (7,) float32 in [-1, 1]: TCP translation delta (scaled to ``pos_limit`` metres),
     rotation-vector delta in the world frame (scaled to ``rot_limit`` radians), gripper command
@@ -112,7 +137,8 @@ class TacBenchEnv(gym.Env):
             if not self.task.STATE_FIELDS:
                 raise ValueError(f"task {task!r} declares no visible state (Task.STATE_FIELDS); obs_state is "
                                  "not available for it")
-            spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (self.task.state_dim(),), np.float32)
+            dim = sum(n for _, n in state_layout(self.task))
+            spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         spaces.update(self.touch.spaces())
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
@@ -221,7 +247,7 @@ class TacBenchEnv(gym.Env):
             obs["rgb"] = self.world.render()
         obs["proprio"] = self.world.proprio()
         if self.cfg.obs_state:
-            obs["state"] = np.asarray(self.task.visible_state(self.world), np.float32)
+            obs["state"] = _state_obs(self.task, self.world)
         obs.update(self.touch.observe(self.world.model, self.world.data, self.np_random))
         self._last_obs = obs
         return obs
