@@ -192,3 +192,13 @@ def test_eval_cli_builds_the_config():
         ("r", 4, 2, 3, (("touch", "zero"),), False, None)
     assert (cfg.backend, cfg.episode_timeout_s, cfg.ray_address) == ("ray", 60.0, "auto")
     assert config_from_args(parser.parse_args(["eval", "--run", "r"])).episodes == 50
+
+
+def test_a_named_checkpoint_is_evaluated_and_a_missing_one_refused(tiny_run):
+    run_dir, root = tiny_run
+    res = run(_cfg(run_dir, root / "ck.json", seeds=1, episodes=1, max_steps=2, video_episodes=0,
+                   checkpoint="step_0000002"))
+    assert res["checkpoint_step"] == 2
+    for bad in ("step_0000009", "../eval", "latest"):
+        with pytest.raises(ValueError, match="has no checkpoint"):
+            run(_cfg(run_dir, root / "x.json", checkpoint=bad))

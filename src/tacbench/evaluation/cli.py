@@ -30,7 +30,7 @@ def config_from_args(args: argparse.Namespace):
                               "video_episodes": args.video_episodes, "out": args.out, "device": args.device,
                               "corrupt": args.corrupt, "n_action_steps": args.n_action_steps,
                               "backend": args.backend, "ray_address": args.ray_address,
-                              "episode_timeout_s": args.timeout}.items()
+                              "episode_timeout_s": args.timeout, "checkpoint": args.checkpoint}.items()
             if v is not None}
     return EvalConfig(run=args.run, progress=not args.no_progress, **over)
 
@@ -85,13 +85,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--corrupt", type=_corrupt, default=None, metavar="M=MODE[,...]",
                    help="test-time ablation, e.g. touch=zero or vision=noise")
     p.add_argument("--n-action-steps", type=int, default=None,
-                   help="actions executed per chunk (default 8, capped at the chunk's future)")
+                   help="actions executed per chunk (default: the run's preset, capped at the chunk's future)")
     p.add_argument("--backend", choices=("process", "ray"), default=None,
                    help="where episodes run: local worker processes (default) or Ray tasks")
     p.add_argument("--ray-address", default=None,
                    help="Ray cluster ('auto': the running cluster, default; 'local': a private one on 127.0.0.1)")
     p.add_argument("--timeout", type=float, default=None,
                    help="seconds an episode may take before the evaluation stops with an error")
+    p.add_argument("--checkpoint", default=None, metavar="step_NNNNNNN",
+                   help="evaluate this checkpoint of the run (default: the latest), e.g. for a learning curve")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_eval)
 

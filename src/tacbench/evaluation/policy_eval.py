@@ -83,6 +83,9 @@ class EvalConfig:
         episode_timeout_s: seconds an episode may take before the evaluation stops with an
             error (None: no limit).
         progress: show a progress bar (episodes, running success rate).
+        checkpoint: the run's checkpoint to evaluate, a directory name under
+            ``RUN/checkpoints`` such as ``step_0002000`` (default: the latest), e.g. for a
+            learning curve.
     """
 
     run: str = ""
@@ -102,6 +105,7 @@ class EvalConfig:
     ray_address: str = "auto"
     episode_timeout_s: float | None = None
     progress: bool = True
+    checkpoint: str | None = None
 
     def __post_init__(self) -> None:
         if not self.run:
@@ -161,7 +165,11 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
 
     if latest_checkpoint(run) is None:
         raise ValueError(f"run {cfg.run} has no checkpoint yet")
-    _, info = load_policy(run, device="cpu")
+    if cfg.checkpoint is not None:
+        have = sorted(p.name for p in (run / "checkpoints").glob("step_*") if (p / "state.pt").exists())
+        if cfg.checkpoint not in have or "/" in cfg.checkpoint or cfg.checkpoint.startswith("."):
+            raise ValueError(f"run {cfg.run} has no checkpoint {cfg.checkpoint!r}; it has {', '.join(have)}")
+    _, info = load_policy(run, device="cpu", checkpoint=cfg.checkpoint)
     train_cfg, spec = info["train_cfg"], info["spec"]
     meta, train_seeds = {}, set()
     try:
@@ -224,7 +232,7 @@ def _init_worker(spec: dict[str, Any]) -> None:
     from tacbench.policies.train import load_policy
 
     torch.set_num_threads(1)
-    policy, info = load_policy(spec["run"], device=spec["device"])
+    policy, info = load_policy(spec["run"], device=spec["device"], checkpoint=spec.get("checkpoint"))
     env = make(spec["task"], sensor=spec["sensor"], **dict(_tuple_options(spec["env_options"])))
     _STATE.clear()
     _STATE.update(spec=spec, policy=policy, info=info, env=env)
@@ -371,6 +379,7 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     train_seeds = res.pop("train_seeds")
     spec = {k: res[k] for k in ("run", "task", "sensor", "env_options", "device", "max_steps", "fps",
                                  "n_action_steps", "corrupt", "video_dir")}
+    spec["checkpoint"] = cfg.checkpoint
     jobs = [(s, e, e < cfg.video_episodes) for s in range(cfg.seeds) for e in range(cfg.episodes)]
     t0 = time.perf_counter()
     episodes: list[dict[str, Any]] = []
