@@ -46,5 +46,8 @@ export -f job
   for p in ${POLICIES#"$first"}; do for t in $TASKS; do echo "$t $p all"; done; done
 } | xargs -P "$JOBS" -L 1 bash -c 'job "$@" || echo "job $* failed (see its logs)" >&2' _
 
-tacbench report "$OUT" --out-md "$OUT/table2.md" --out-csv "$OUT/table2.csv"
+shopt -s nullglob
+results=("$OUT"/*/*/eval.json)  # not RUN/curve/*.json (learning-curve points of earlier checkpoints)
+[ ${#results[@]} -gt 0 ] || { echo "no evaluations yet" >&2; exit 1; }
+tacbench report "${results[@]}" --out-md "$OUT/table2.md" --out-csv "$OUT/table2.csv"
 cat "$OUT/table2.md"
