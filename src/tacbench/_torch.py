@@ -10,9 +10,10 @@ channels-last (NHWC, oneDNN ``acdb``) input with one thread: glibc then aborts w
 invalid next size`` or ``corrupted size vs. prev_size``, or the process segfaults (valgrind:
 "Invalid write of size 8" inside that kernel). A tensor made by ``permute(0, 3, 1, 2)`` of an
 (N, H, W, C) image *is* channels-last in memory, so PyTorch picks the NHWC kernel for it. On
-NCHW input oneDNN reorders to a padded blocked layout first and the same kernel is safe. NCHW is
-also 8-17% faster than NHWC for our encoders on that CPU, and 2-2.7x faster than disabling
-oneDNN (benchmarks/RESULTS.md, "oneDNN heap corruption"); the standalone repro is
+NCHW input oneDNN reorders to a padded blocked layout first and the same kernel is safe.
+Training on NCHW input is also 1.03-1.49x faster than on NHWC for our policies on that CPU,
+and 2.0-3.0x faster than with oneDNN disabled (``bench_policies.py --compare-layouts``,
+benchmarks/RESULTS.md, "oneDNN heap corruption"); the standalone repro is
 ``benchmarks/onednn_1x1_repro.py``.
 """
 

@@ -59,6 +59,8 @@ def test_gripper_decode_is_binary_with_hysteresis():
     assert out.tolist() == [0, 0]
     with pytest.raises(ValueError, match="gripper_margin"):
         binary_with_hysteresis(v, None, -1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="gripper_margin"):
+        RunnerConfig(gripper_margin=1.0)
 
 
 def test_runner_actions_hold_constants_and_a_binary_gripper(tiny_store, tmp_path):

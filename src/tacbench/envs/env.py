@@ -50,19 +50,20 @@ def state_layout(task) -> tuple[tuple[str, int], ...]:
     target a translation-invariant function, which a small policy learns from far fewer
     demonstrations (the ManiSkill convention of ``tcp_to_obj_pos``)."""
     fields = tuple(task.STATE_FIELDS)
-    rel = tuple((f"{n}_from_tcp", 3) for n, size in fields if size == 3 and n.endswith("_pos"))
-    return fields + rel
+    return fields + tuple((f"{n}_from_tcp", 3) for n, _ in _positions(fields))
+
+
+def _positions(fields) -> list[tuple[str, int]]:
+    """(name, offset) of the 3-D position fields (names ending in ``_pos``)."""
+    offsets = np.cumsum([0] + [size for _, size in fields])
+    return [(n, int(o)) for (n, size), o in zip(fields, offsets) if size == 3 and n.endswith("_pos")]
 
 
 def _state_obs(task, world) -> np.ndarray:
     visible = np.asarray(task.visible_state(world), np.float64)
     tcp = world.ee_pose()[0]
-    parts, i = [visible], 0
-    for name, size in task.STATE_FIELDS:
-        if size == 3 and name.endswith("_pos"):
-            parts.append(visible[i : i + 3] - tcp)
-        i += size
-    return np.concatenate(parts).astype(np.float32)
+    rel = [visible[o : o + 3] - tcp for _, o in _positions(task.STATE_FIELDS)]
+    return np.concatenate([visible, *rel]).astype(np.float32)
 
 
 def make_config(sensor: str = "none", **kwargs: Any) -> EnvConfig:

@@ -167,7 +167,7 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
         raise ValueError(f"run {cfg.run} has no checkpoint yet")
     if cfg.checkpoint is not None:
         have = sorted(p.name for p in (run / "checkpoints").glob("step_*") if (p / "state.pt").exists())
-        if cfg.checkpoint not in have or "/" in cfg.checkpoint or cfg.checkpoint.startswith("."):
+        if cfg.checkpoint not in have:
             raise ValueError(f"run {cfg.run} has no checkpoint {cfg.checkpoint!r}; it has {', '.join(have)}")
     _, info = load_policy(run, device="cpu", checkpoint=cfg.checkpoint)
     train_cfg, spec = info["train_cfg"], info["spec"]
@@ -190,8 +190,10 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
     get_task(task)  # ValueError listing the valid tasks
     env_options = (_tuple_options(meta.get("env_options", [])) if cfg.env_options is None
                    else _tuple_options(cfg.env_options))
-    future = spec.action_horizon + spec.action_offset
-    n_act = cfg.n_action_steps if cfg.n_action_steps is not None else min(train_cfg.n_action_steps, future)
+    from tacbench.policies.runner import default_n_action_steps
+
+    n_act = (cfg.n_action_steps if cfg.n_action_steps is not None
+             else default_n_action_steps(spec, train_cfg.n_action_steps))
     mods = {m for m, _ in cfg.corrupt}
     from tacbench.policies.encoders import modality_keys
 

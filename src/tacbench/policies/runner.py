@@ -52,6 +52,16 @@ class RunnerConfig:
     gripper_dim: int | None = 6
     gripper_margin: float = 0.5
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gripper_margin < 1.0:
+            raise ValueError(f"gripper_margin must be in [0, 1), got {self.gripper_margin}")
+
+
+def default_n_action_steps(spec: FeatureSpec, preferred: int = 8) -> int:
+    """The receding horizon used when none is given: ``preferred`` (a run's
+    ``TrainConfig.n_action_steps``), capped at the chunk's future part."""
+    return min(preferred, spec.action_horizon + spec.action_offset)
+
 
 def binary_with_hysteresis(values: np.ndarray, state: bool | None, low: float, high: float,
                            margin: float) -> tuple[np.ndarray, bool | None]:
@@ -132,7 +142,7 @@ class PolicyRunner:
         self.first = -spec.action_offset
         future = spec.action_horizon - self.first
         if cfg.n_action_steps is None:
-            cfg = dataclasses.replace(cfg, n_action_steps=min(8, future))
+            cfg = dataclasses.replace(cfg, n_action_steps=default_n_action_steps(spec))
         self.cfg = cfg
         if not 1 <= cfg.n_action_steps <= future:
             raise ValueError(f"n_action_steps must be in [1, {future}] (action horizon {spec.action_horizon}, "
@@ -143,7 +153,6 @@ class PolicyRunner:
             a = spec.action.shape[0]
             if not -a <= cfg.gripper_dim < a:
                 raise ValueError(f"gripper_dim {cfg.gripper_dim} is outside the {a}-D action")
-            binary_with_hysteresis(np.zeros(0), None, 0.0, 1.0, cfg.gripper_margin)  # validates margin
             dim = cfg.gripper_dim % a
             st = normalizer.stats["action"]
             low, high = float(st["min"][dim]), float(st["max"][dim])
@@ -157,9 +166,8 @@ class PolicyRunner:
 
         policy, info = load_policy(run, ema=ema, device=cfg.device)
         if cfg.n_action_steps is None:
-            spec = info["spec"]
-            cfg = dataclasses.replace(cfg, n_action_steps=min(info["train_cfg"].n_action_steps,
-                                                              spec.action_horizon + spec.action_offset))
+            cfg = dataclasses.replace(cfg, n_action_steps=default_n_action_steps(
+                info["spec"], info["train_cfg"].n_action_steps))
         return cls(policy, info["spec"], info["normalizer"], cfg)
 
     def reset(self) -> None:

@@ -146,7 +146,8 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     observe_rgb=False --action-noise 0.1``), so the policy conditions on state + proprio + touch
     and the touch ablation (``--modalities proprio``) isolates touch exactly. Small encoders
     (d=64, 16-channel pressure-map encoder), a 64-128-256 UNet (2-layer transformers), batch 64,
-    lr 1e-3, 6000 steps (about 20-30 minutes on one CPU thread)."""
+    lr 1e-3, 6000 steps (transformer: 14-29 minutes with touch, 5-8 without, one thread, two
+    runs side by side on a 2-core AMD EPYC; early_fusion's UNet is about 3x slower)."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (64, 128, 256), 2, infer_steps=10),
                       data=data, out=out, preset="cpu", steps=6000, batch_size=64, lr=1e-3, warmup_steps=200,
