@@ -119,3 +119,27 @@ def test_cma_without_gates_touch_cannot_change_the_vision_stream():
 def test_cma_gate_every_s():
     policy = make_policy("cma", tiny_spec(), tiny_config("cma", n_layers=4, gate_every=2))
     assert policy.gate_layers == (1, 3)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_sample_prediction_trains_on_the_clean_chunk_and_samples_its_output(name):
+    """prediction="sample": the loss is zero for a denoiser that outputs the clean chunk, and
+    sampling returns what the denoiser predicts (its x0 is used, not converted as noise)."""
+    spec = tiny_spec(to=2, ta=8)
+    cfg = dataclasses.replace(tiny_config(name), prediction="sample")
+    policy = make_policy(name, spec, cfg).eval()
+    batch = tiny_batch(spec, b=3)
+    chunk = batch["action"].clamp(-1, 1)
+    batch = {**batch, "action": chunk}
+    policy.denoise = lambda x, t, cond: chunk
+    assert float(policy.loss(batch)) == 0.0
+    out = policy.sample(batch["obs"], generator=torch.Generator().manual_seed(0))
+    assert torch.allclose(out, chunk, atol=1e-5)
+    eps_policy = make_policy(name, spec, tiny_config(name)).eval()
+    eps_policy.denoise = lambda x, t, cond: chunk
+    assert float(eps_policy.loss(batch)) > 0.0  # epsilon target: the same output is wrong
+
+
+def test_unknown_prediction_is_rejected():
+    with pytest.raises(ValueError, match="prediction"):
+        make_policy("transformer", tiny_spec(), dataclasses.replace(tiny_config("transformer"), prediction="v"))

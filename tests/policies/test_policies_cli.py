@@ -23,6 +23,14 @@ def test_preset_and_overrides():
         config_from_args(_parse("--policy", "cp", "--data", "d", "--out", "o", "--no-gates"))
 
 
+def test_prediction_default_per_preset_and_override():
+    base = ("--policy", "transformer", "--data", "d", "--out", "o")
+    assert config_from_args(_parse(*base, "--preset", "cpu")).policy_cfg.prediction == "sample"
+    assert config_from_args(_parse(*base, "--preset", "paper")).policy_cfg.prediction == "epsilon"
+    cfg = config_from_args(_parse(*base, "--preset", "cpu", "--prediction", "epsilon"))
+    assert cfg.policy_cfg.prediction == "epsilon"
+
+
 def test_train_command_runs(tiny_store, tmp_path, capsys):
     args = _parse("--policy", "early_fusion", "--data", str(tiny_store), "--out", str(tmp_path / "run"),
                   "--steps", "2", "--batch-size", "4", "--camera-size", "8x8", "--tactile-size", "8x8",

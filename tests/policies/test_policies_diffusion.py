@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from tacbench.policies.diffusion import (
@@ -10,6 +11,7 @@ from tacbench.policies.diffusion import (
     ddim_sample,
     ddim_step,
     ddim_timesteps,
+    target,
 )
 
 
@@ -70,3 +72,29 @@ def test_ddim_eta0_is_deterministic_and_eta1_is_not():
     c = ddim_sample(abar, model, noise.clone(), 10, eta=1.0, generator=torch.Generator().manual_seed(1))
     d = ddim_sample(abar, model, noise.clone(), 10, eta=1.0, generator=torch.Generator().manual_seed(2))
     assert not torch.allclose(c, d)
+
+
+def test_sample_prediction_oracle_recovers_x0_and_matches_epsilon_path():
+    abar = cosine_alphas_cumprod(100)
+    x0 = torch.rand(3, 8, 7) * 2 - 1
+    noise = torch.randn(3, 8, 7)
+    by_sample = ddim_sample(abar, lambda x, t: x0, noise.clone(), 10, prediction="sample")
+    by_eps = ddim_sample(abar, _oracle(abar, x0), noise.clone(), 10)
+    assert torch.allclose(by_sample, x0, atol=1e-5)
+    assert torch.allclose(by_sample, by_eps, atol=1e-4)
+
+
+def test_sample_prediction_clip_bounds_the_clean_estimate():
+    abar = cosine_alphas_cumprod(100)
+    out = ddim_sample(abar, lambda x, t: torch.full_like(x, 5.0), torch.randn(2, 8, 7), 10, clip=True,
+                      prediction="sample")
+    assert torch.allclose(out, torch.ones(2, 8, 7), atol=1e-5)
+
+
+def test_target_and_unknown_prediction():
+    x0, eps = torch.zeros(2), torch.ones(2)
+    assert torch.equal(target("epsilon", x0, eps), eps) and torch.equal(target("sample", x0, eps), x0)
+    with pytest.raises(ValueError, match="prediction"):
+        target("v", x0, eps)
+    with pytest.raises(ValueError, match="prediction"):
+        ddim_step(cosine_alphas_cumprod(10), x0, eps, 5, 0, prediction="v")

@@ -1,7 +1,7 @@
 """The four fusion architectures of section 3.2 (the registry's built-in entries).
 
 All are diffusion policies over a normalised action chunk (B, Ta, A): the same encoders
-(:class:`ObsEncoder`), loss (noise-prediction MSE), DDPM training schedule and DDIM sampling
+(:class:`ObsEncoder`), loss (denoising MSE on the noise or the clean chunk), DDPM training schedule and DDIM sampling
 (:class:`DiffusionPolicy`); they differ only in how modalities are fused and in the denoiser.
 """
 
@@ -17,7 +17,7 @@ from torch import nn
 from tacbench.data.features import FeatureSpec
 from tacbench.data.stats import Normalizer
 from tacbench.policies.config import PolicyConfig
-from tacbench.policies.diffusion import add_noise, cosine_alphas_cumprod, ddim_sample
+from tacbench.policies.diffusion import add_noise, cosine_alphas_cumprod, ddim_sample, target
 from tacbench.policies.encoders import ObsEncoder
 from tacbench.policies.heads import TransformerDenoiser, UNet1D
 from tacbench.policies.registry import register_policy
@@ -65,8 +65,9 @@ class DiffusionPolicy(nn.Module):
 
     def loss(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
              shard: tuple[int, int] = (0, 1)) -> torch.Tensor:
-        """Noise-prediction MSE at uniformly drawn diffusion steps, over the action dimensions
-        that vary in the data (``action_weight``).
+        """Denoising MSE (against the noise or the clean chunk, ``cfg.prediction``) at uniformly
+        drawn diffusion steps, over the action dimensions that vary in the data
+        (``action_weight``).
 
         ``shard = (rank, world)``: ``batch`` is slice ``rank`` of a global batch split in
         ``world`` equal parts (data-parallel training); the noise and diffusion steps are drawn
@@ -80,7 +81,7 @@ class DiffusionPolicy(nn.Module):
         noise, t = noise[rank * b : (rank + 1) * b], t[rank * b : (rank + 1) * b]
         pred = self.denoise(add_noise(self.abar, a, noise, t), t, self.condition(batch["obs"]))
         w = self.action_weight
-        return ((pred - noise).square() * w).mean() * (w.numel() / w.sum())
+        return ((pred - target(self.cfg.prediction, a, noise)).square() * w).mean() * (w.numel() / w.sum())
 
     @torch.no_grad()
     def sample(self, obs: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
@@ -91,9 +92,13 @@ class DiffusionPolicy(nn.Module):
         if noise is None:
             dev = generator.device if generator is not None else self.abar.device
             noise = torch.randn((b, self.horizon, self.action_dim), generator=generator, device=dev)
-        x = noise.to(self.abar.device)
-        return ddim_sample(self.abar, lambda x_, t_: self.denoise(x_, t_, cond), x, self.cfg.infer_steps,
-                           self.cfg.eta, self.cfg.clip_sample, generator)
+        return self.sample_from(cond, noise, generator)
+
+    @torch.no_grad()
+    def sample_from(self, cond: Any, noise: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDIM sample from the noise (B, Ta, A) given an already computed ``condition``."""
+        return ddim_sample(self.abar, lambda x_, t_: self.denoise(x_, t_, cond), noise.to(self.abar.device),
+                           self.cfg.infer_steps, self.cfg.eta, self.cfg.clip_sample, generator, self.cfg.prediction)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
@@ -159,7 +164,7 @@ class CPConfig(PolicyConfig):
 
 @register_policy("cp", CPConfig)
 class CompositionalPolicy(DiffusionPolicy):
-    """Compositional policy: one UNet diffusion expert per modality, noise predictions mixed by
+    """Compositional policy: one UNet diffusion expert per modality, denoiser outputs (noise or clean chunk) mixed by
     a learned router's softmax weights."""
 
     def __init__(self, spec: FeatureSpec, cfg: CPConfig, normalizer: Normalizer | None = None):

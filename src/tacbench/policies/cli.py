@@ -31,6 +31,8 @@ def config_from_args(args: argparse.Namespace):
     pol = {}
     if args.modalities:
         pol["modalities"] = tuple(args.modalities.split(","))
+    if args.prediction:
+        pol["prediction"] = args.prediction
     if args.no_gates:
         if not hasattr(pc, "gates"):
             raise ValueError(f"--no-gates applies to cma, not {args.policy}")
@@ -70,6 +72,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                    help="optical tactile training resolution")
     p.add_argument("--modalities", default=None,
                    help="comma-separated streams to use (ablation), e.g. vision,proprio; default all")
+    p.add_argument("--prediction", choices=("epsilon", "sample"), default=None,
+                   help="what the denoiser predicts: the noise or the clean action chunk (default: the "
+                        "preset's; cpu: sample)")
     p.add_argument("--no-gates", action="store_true", help="cma: remove the cross-modal attention gates")
     p.add_argument("--freeze-experts", action="store_true", help="cp: train only the router (use with --init-from)")
     p.add_argument("--init-from", default=None, help="run directory whose weights initialise the model")

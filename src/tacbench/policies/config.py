@@ -42,6 +42,9 @@ class PolicyConfig:
         train_steps: diffusion steps of the DDPM training schedule.
         infer_steps: DDIM steps at inference.
         eta: DDIM noise (0 = deterministic given the initial noise).
+        prediction: what the denoiser predicts: ``epsilon`` (the noise, the Diffusion Policy
+            default) or ``sample`` (the clean action chunk; the ``cpu`` preset's choice, see
+            :mod:`tacbench.policies.diffusion`).
         clip_sample: clip the predicted clean action to [-1, 1] (normalised actions).
         down_dims: channels of the 1-D temporal UNet levels (policy head of the UNet models).
         kernel_size: temporal convolution kernel of the UNet.
@@ -55,6 +58,7 @@ class PolicyConfig:
     train_steps: int = 100
     infer_steps: int = 10
     eta: float = 0.0
+    prediction: str = "epsilon"
     clip_sample: bool = True
     down_dims: tuple[int, ...] = (32, 64, 128)
     kernel_size: int = 5
@@ -66,6 +70,8 @@ class PolicyConfig:
         bad = [m for m in self.modalities if m not in MODALITIES]
         if bad or not self.modalities:
             raise ValueError(f"modalities must be a non-empty subset of {MODALITIES}, got {self.modalities}")
+        if self.prediction not in ("epsilon", "sample"):
+            raise ValueError(f"prediction must be 'epsilon' or 'sample', got {self.prediction!r}")
         if not 1 <= self.infer_steps <= self.train_steps:
             raise ValueError(f"need 1 <= infer_steps <= train_steps, got {self.infer_steps}, {self.train_steps}")
         if self.encoder.d % self.n_heads:

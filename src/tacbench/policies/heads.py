@@ -1,6 +1,6 @@
 """Denoising networks over an action chunk: a 1-D temporal UNet with FiLM conditioning (the
 Diffusion Policy head) and a transformer denoiser. Both map noisy actions (B, Ta, A), diffusion
-steps (B,) and conditioning to predicted noise (B, Ta, A)."""
+steps (B,) and conditioning to the predicted noise or clean chunk (B, Ta, A)."""
 
 from __future__ import annotations
 

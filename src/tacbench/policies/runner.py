@@ -220,11 +220,7 @@ class PolicyRunner:
         cond = _repeat(cond, m)
         noise = torch.randn((m, self.policy.horizon, self.policy.action_dim), generator=self.generator,
                             device=self.generator.device).to(self.device)
-        from tacbench.policies.diffusion import ddim_sample
-
-        p = self.policy
-        chunks = ddim_sample(p.abar, lambda x_, t_: p.denoise(x_, t_, cond), noise, p.cfg.infer_steps, p.cfg.eta,
-                             p.cfg.clip_sample, self.generator).cpu().numpy()
+        chunks = self.policy.sample_from(cond, noise, self.generator).cpu().numpy()
         return np.stack([self.decode(c[self.first :], commit=False) for c in chunks])
 
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:

@@ -149,7 +149,8 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     lr 1e-3, 6000 steps (transformer: 14-29 minutes with touch, 5-8 without, one thread, two
     runs side by side on a 2-core AMD EPYC; early_fusion's UNet is about 3x slower)."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
-    cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (64, 128, 256), 2, infer_steps=10),
+    cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (64, 128, 256), 2, infer_steps=10,
+                                                            prediction="sample"),
                       data=data, out=out, preset="cpu", steps=6000, batch_size=64, lr=1e-3, warmup_steps=200,
                       ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32), checkpoint_every=1000,
                       n_action_steps=8)
@@ -357,7 +358,7 @@ def _write_plot(run: Path, rows: list[dict[str, float]]) -> bool:
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot([r["step"] for r in rows], [r["loss"] for r in rows])
     ax.set_xlabel("step")
-    ax.set_ylabel("noise-prediction MSE")
+    ax.set_ylabel("denoising MSE")
     ax.set_yscale("log")
     fig.tight_layout()
     fig.savefig(run / "loss.png", dpi=100)
