@@ -200,5 +200,5 @@ def test_a_named_checkpoint_is_evaluated_and_a_missing_one_refused(tiny_run):
                    checkpoint="step_0000002"))
     assert res["checkpoint_step"] == 2
     for bad in ("step_0000009", "../eval", "latest"):
-        with pytest.raises(ValueError, match="has no checkpoint"):
+        with pytest.raises(ValueError, match="checkpoint"):
             run(_cfg(run_dir, root / "x.json", checkpoint=bad))

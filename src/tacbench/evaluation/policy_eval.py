@@ -161,14 +161,8 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
         raise ValueError(f"run directory {cfg.run} does not exist")
     if not (run / "config.json").is_file():
         raise ValueError(f"{cfg.run} is not a training run (no config.json)")
-    from tacbench.policies.train import latest_checkpoint, load_policy
+    from tacbench.policies.train import load_policy
 
-    if latest_checkpoint(run) is None:
-        raise ValueError(f"run {cfg.run} has no checkpoint yet")
-    if cfg.checkpoint is not None:
-        have = sorted(p.name for p in (run / "checkpoints").glob("step_*") if (p / "state.pt").exists())
-        if cfg.checkpoint not in have:
-            raise ValueError(f"run {cfg.run} has no checkpoint {cfg.checkpoint!r}; it has {', '.join(have)}")
     _, info = load_policy(run, device="cpu", checkpoint=cfg.checkpoint)
     train_cfg, spec = info["train_cfg"], info["spec"]
     meta, train_seeds = {}, set()

@@ -28,6 +28,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import shutil
 import time
 import uuid
@@ -145,11 +146,15 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     visible state and touch and without the camera (``--env-option obs_state=True --env-option
     observe_rgb=False --action-noise 0.1``), so the policy conditions on state + proprio + touch
     and the touch ablation (``--modalities proprio``) isolates touch exactly. Small encoders
-    (d=64, 16-channel pressure-map encoder), a 64-128-256 UNet (2-layer transformers), batch 64,
-    lr 1e-3, 6000 steps (transformer: 14-29 minutes with touch, 5-8 without, one thread, two
-    runs side by side on a 2-core AMD EPYC; early_fusion's UNet is about 3x slower)."""
+    (d=64, 16-channel pressure-map encoder), a 32-64-128 UNet (2-layer transformers), batch 64,
+    lr 1e-3, 6000 steps, and a denoiser that predicts the clean action chunk
+    (``prediction="sample"``: with the noise as target, the same data and budget gave 0/20
+    closed loop where x0 gave 16/20; benchmarks/RESULTS.md, "Why the policies failed").
+    Speed (one thread, 2-core AMD EPYC, other jobs beside it, benchmarks/RESULTS.md): the
+    transformer 3.7 training steps/s, early_fusion 1.9, cp 1.9, cma 1.6 (the 64-128-256 UNet
+    was half as fast)."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
-    cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (64, 128, 256), 2, infer_steps=10,
+    cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10,
                                                             prediction="sample"),
                       data=data, out=out, preset="cpu", steps=6000, batch_size=64, lr=1e-3, warmup_steps=200,
                       ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32), checkpoint_every=1000,
@@ -290,13 +295,62 @@ def _load_weights(module: torch.nn.Module, path: Path, strict: bool = True) -> N
     module.load_state_dict({k: v for k, v in state.items() if k in own and own[k].shape == v.shape}, strict=False)
 
 
-def latest_checkpoint(run: str | Path) -> Path | None:
+class CheckpointError(ValueError):
+    """A run's checkpoints cannot be used as they are (the message names the file)."""
+
+
+_CHECKPOINT_NAME = re.compile(r"step_\d{7}")
+_CHECKPOINT_FILES = ("model.safetensors", "ema.safetensors", "state.pt")
+
+
+def complete_checkpoints(run: str | Path, files: tuple[str, ...] = _CHECKPOINT_FILES) -> list[str]:
+    """Names of the run's complete checkpoint directories (all ``files`` present), oldest first."""
+    ck = Path(run) / "checkpoints"
+    if not ck.is_dir():
+        return []
+    return sorted(p.name for p in ck.iterdir() if _CHECKPOINT_NAME.fullmatch(p.name) and p.is_dir()
+                  and all((p / f).is_file() for f in files))
+
+
+def checkpoint_dir(run: str | Path, name: str, what: str = "checkpoint",
+                   files: tuple[str, ...] = _CHECKPOINT_FILES) -> Path:
+    """``RUN/checkpoints/NAME`` for a checkpoint name (``step_NNNNNNN``), refused unless the name
+    is exactly that form (no path: a pointer or argument cannot lead outside the run) and the
+    directory holds a complete checkpoint."""
+    ck = Path(run) / "checkpoints"
+    have = complete_checkpoints(run, files)
+    if not _CHECKPOINT_NAME.fullmatch(name):
+        raise CheckpointError(f"{what} {name!r} is not a checkpoint name (step_NNNNNNN); "
+                              f"complete checkpoints in {ck}: {have or 'none'}")
+    path = ck / name
+    if name not in have:
+        missing = [f for f in files if not (path / f).is_file()]
+        raise CheckpointError(f"{what} {name!r}: {path} is not a complete checkpoint (missing {missing}); "
+                              f"complete checkpoints in {ck}: {have or 'none'}")
+    return path
+
+
+def latest_checkpoint(run: str | Path, files: tuple[str, ...] = _CHECKPOINT_FILES) -> Path | None:
+    """The checkpoint ``RUN/checkpoints/latest`` names; None for a run that has none yet.
+
+    A pointer that names no complete checkpoint of the run (dangling, garbage, or a path such as
+    ``../x``) raises :class:`CheckpointError` instead of restarting training from step 0: the
+    error lists the complete checkpoints; write one's name into the pointer to resume from it
+    (``echo step_0001000 > RUN/checkpoints/latest``). Checkpoints without a pointer are refused
+    the same way."""
     ck = Path(run) / "checkpoints"
     pointer = ck / "latest"
-    if not pointer.exists():
+    if not pointer.is_file():
+        have = complete_checkpoints(run, files)
+        if have:
+            raise CheckpointError(f"{pointer} is missing but {ck} holds checkpoints {have}; write the name of "
+                                  f"the one to resume from into it (echo {have[-1]} > {pointer})")
         return None
-    path = ck / pointer.read_text().strip()
-    return path if (path / "state.pt").exists() else None
+    try:
+        name = pointer.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{pointer} cannot be read ({exc})") from exc
+    return checkpoint_dir(run, name, what=f"{pointer} names", files=files)
 
 
 def _save_checkpoint(run: Path, step: int, model, ema, opt, sched, gen) -> Path:
@@ -328,9 +382,9 @@ def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoi
     cfg = config_from_dict(info["train"])
     spec = FeatureSpec.from_dict(info["feature_spec"])
     normalizer = Normalizer.from_dict(info["normalizer"])
-    path = run / "checkpoints" / checkpoint if checkpoint else latest_checkpoint(run)
-    if path is None or not path.exists():
-        raise FileNotFoundError(f"{run} has no checkpoint")
+    path = checkpoint_dir(run, checkpoint) if checkpoint else latest_checkpoint(run)
+    if path is None:
+        raise CheckpointError(f"{run} has no checkpoint yet")
     policy = make_policy(cfg.policy, spec, cfg.policy_cfg, normalizer)
     _load_weights(policy, path / ("ema.safetensors" if ema else "model.safetensors"))
     step = int(path.name.split("_")[-1])
@@ -398,7 +452,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     if cfg.init_from:
         src = latest_checkpoint(cfg.init_from)
         if src is None:
-            raise FileNotFoundError(f"init_from {cfg.init_from} has no checkpoint")
+            raise CheckpointError(f"init_from {cfg.init_from} has no checkpoint")
         _load_weights(policy, src / "ema.safetensors", strict=False)
     ema = copy.deepcopy(policy).requires_grad_(False).eval()
     params = policy.trainable_parameters()

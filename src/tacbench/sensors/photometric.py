@@ -98,9 +98,30 @@ def taxim_folder(calibration: str) -> Path:
     return folder
 
 
+def load_arrays(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Numeric arrays ``keys`` from an ``.npz`` file, never unpickling: a calibration file is
+    data from outside the package, and an object array in it could run code when loaded with
+    ``allow_pickle=True``. Object arrays and missing keys raise ValueError naming the file."""
+    with np.load(path, allow_pickle=False) as data:
+        missing = [k for k in keys if k not in data.files]
+        if missing:
+            raise ValueError(f"{path}: missing arrays {missing} (has {sorted(data.files)})")
+        out = {}
+        for k in keys:
+            try:
+                arr = data[k]
+            except ValueError as exc:  # numpy refuses object arrays without allow_pickle
+                raise ValueError(f"{path}: array {k!r} is an object (pickled) array; calibration files "
+                                 f"must hold plain numeric arrays, and pickles are never loaded") from exc
+            if not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+                raise ValueError(f"{path}: array {k!r} has dtype {arr.dtype}, expected a numeric array")
+            out[k] = arr
+    return out
+
+
 def taxim_lut(folder: Path) -> np.ndarray:
     """(G, G, 3) float32 table from a Taxim ``polycalib.npz`` evaluated at the image centre."""
-    data = np.load(folder / "polycalib.npz")
+    data = load_arrays(folder / "polycalib.npz", ("grad_r", "grad_g", "grad_b"))
     # Taxim stores the channels as grad_r = blue, grad_b = red (its images are BGR)
     coef = np.stack([data["grad_b"], data["grad_g"], data["grad_r"]], axis=-1)  # (mag, dir, 6, 3)
     nb = coef.shape[0]
@@ -120,7 +141,7 @@ def taxim_lut(folder: Path) -> np.ndarray:
 
 def taxim_background(folder: Path, shape: tuple[int, int]) -> np.ndarray:
     """(H, W, 3) float32: the recorded no-contact frame, BGR -> RGB, area-resampled to shape."""
-    f0 = np.load(folder / "dataPack.npz", allow_pickle=True)["f0"][..., ::-1].astype(np.float64)
+    f0 = load_arrays(folder / "dataPack.npz", ("f0",))["f0"][..., ::-1].astype(np.float64)
     H, W = f0.shape[:2]
     h, w = shape
     ry = _area_matrix(H, h)

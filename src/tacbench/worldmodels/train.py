@@ -36,10 +36,11 @@ from tacbench.policies.train import (
     _save_weights,
     _write_csv,
     _write_plot,
+    CheckpointError,
     batch_indices,
-    latest_checkpoint,
     lr_factor,
 )
+from tacbench.policies.train import latest_checkpoint as _latest_checkpoint
 from tacbench.worldmodels.models import (
     MODELS,
     IDMConfig,
@@ -172,6 +173,15 @@ def valid_indices(ds) -> list[int]:
 
 
 
+WM_CHECKPOINT_FILES = ("model.safetensors", "state.pt")
+
+
+def latest_checkpoint(run: str | Path) -> Path | None:
+    """The world-model checkpoint ``RUN/checkpoints/latest`` names (same rules as the policy
+    trainer's: a pointer that names no complete checkpoint of the run is an error)."""
+    return _latest_checkpoint(run, WM_CHECKPOINT_FILES)
+
+
 def _save(run: Path, step: int, model, opt, sched) -> None:
     ck = run / "checkpoints"
     ck.mkdir(parents=True, exist_ok=True)
@@ -202,7 +212,7 @@ def load_model(run: str | Path, device: str = "cpu"):
     spec = FeatureSpec.from_dict(info["feature_spec"])
     path = latest_checkpoint(run)
     if path is None:
-        raise FileNotFoundError(f"{run} has no checkpoint")
+        raise CheckpointError(f"{run} has no checkpoint yet")
     model = build(cfg.model, cfg.model_cfg, spec)
     _load_weights(model, path / "model.safetensors")
     return model.to(_device(device)).eval(), {
