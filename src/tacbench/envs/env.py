@@ -103,7 +103,8 @@ class TacBenchEnv(gym.Env):
     (> 0 closes with a force limit, <= 0 opens). Out-of-range values are clipped; wrong shapes
     and non-finite values raise ValueError without stepping.
 
-    ``info``: ``success`` (the predicate has held for the task's hold time), ``success_now``,
+    ``info``: ``success`` (the predicate has held for the task's hold time; also as
+    ``is_success``, the key Gymnasium and Stable-Baselines3 tools read), ``success_now``,
     ``success_ever``, ``sim_unstable``, and the task's metrics.
     """
 
@@ -149,6 +150,7 @@ class TacBenchEnv(gym.Env):
         self._unstable = False
         self._expert_cache: tuple[int, np.ndarray] | None = None
         self._last_obs: dict[str, np.ndarray] | None = None
+        self._needs_reset = True  # step(), expert_action() and get_state() need an episode
 
     # --- gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -161,12 +163,21 @@ class TacBenchEnv(gym.Env):
         self._success_ever = False
         self._unstable = False
         self._expert_cache = None
+        self._needs_reset = False
         obs = self._observe()
         metrics = self.task.evaluate(self.world)
         return obs, self._info(metrics, success_now=bool(metrics["success"]), unstable=False)
 
+    def _require_episode(self, what: str) -> None:
+        if self._needs_reset:
+            raise gym.error.ResetNeeded(f"Cannot call env.{what}() before calling env.reset() (or set_state())")
+
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
+        self._require_episode("step")
+        raw = np.asarray(action)
+        if raw.dtype.kind not in "iuf":
+            raise ValueError(f"action must be a real numeric array, got dtype {raw.dtype}")
+        action = raw.astype(np.float64)
         if action.shape != (ACTION_DIM,):
             raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
         if not np.all(np.isfinite(action)):
@@ -204,6 +215,7 @@ class TacBenchEnv(gym.Env):
 
         Experts keep phase state; the action is computed once per step, so calling this several
         times between two steps (e.g. to label and to act) returns the same action."""
+        self._require_episode("expert_action")
         if self._expert_cache is None or self._expert_cache[0] != self._elapsed:
             action = np.clip(self.task.expert_action(self.world), -1.0, 1.0).astype(np.float32)
             self._expert_cache = (self._elapsed, action)
@@ -218,6 +230,10 @@ class TacBenchEnv(gym.Env):
 
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue this episode exactly: physics, task, episode counters."""
+        self._require_episode("get_state")
+        return self._snapshot()
+
+    def _snapshot(self) -> dict[str, Any]:
         return {
             "physics": self.world.get_state(),
             "task": copy.deepcopy(self.task.get_state()),
@@ -230,6 +246,23 @@ class TacBenchEnv(gym.Env):
         }
 
     def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot. All or nothing: if any entry is rejected, the
+        env is put back exactly as it was before the call and the error is raised."""
+        if not isinstance(state, dict):
+            raise TypeError(f"state must be a dict from get_state(), got {type(state).__name__}")
+        missing = sorted({"physics", "task", "touch", "elapsed", "held", "success_ever", "unstable", "rng"} - set(state))
+        if missing:
+            raise ValueError(f"state lacks entries {missing}")
+        before = self._snapshot()
+        before_meta = (self._last_obs, self._expert_cache, self._needs_reset)
+        try:
+            self._apply_state(state)
+        except Exception:
+            self._apply_state(before)
+            self._last_obs, self._expert_cache, self._needs_reset = before_meta
+            raise
+
+    def _apply_state(self, state: dict[str, Any]) -> None:
         self.world.set_state(state["physics"])
         self.task.set_state(copy.deepcopy(state["task"]))
         self.touch.set_state(copy.deepcopy(state["touch"]))
@@ -240,6 +273,7 @@ class TacBenchEnv(gym.Env):
         self.np_random.bit_generator.state = copy.deepcopy(state["rng"])
         self._last_obs = None
         self._expert_cache = None
+        self._needs_reset = False
 
     # --- internals --------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
@@ -259,6 +293,7 @@ class TacBenchEnv(gym.Env):
         return {
             **metrics,
             "success": bool(success),
+            "is_success": bool(success),  # the key Gymnasium / Stable-Baselines3 tools read
             "success_now": bool(success_now),
             "success_ever": bool(self._success_ever),
             "sim_unstable": bool(unstable),

@@ -1,0 +1,77 @@
+"""The env contract's strict edges: no episode before reset, real numeric actions only, an
+all-or-nothing set_state, and the Gymnasium success key."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tacbench
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = tacbench.make("stack_cube", sensor="flexitac", render_mode=None, observe_rgb=False)
+    yield e
+    e.close()
+
+
+def test_calls_before_reset_raise_reset_needed():
+    e = tacbench.make("peg_insertion", render_mode=None, observe_rgb=False)
+    for call in (lambda: e.step(np.zeros(7, np.float32)), e.expert_action, e.get_state):
+        with pytest.raises(gym.error.ResetNeeded, match=r"before calling env.reset\(\)"):
+            call()
+    e.reset(seed=0)
+    e.step(np.zeros(7, np.float32))
+    e.close()
+
+
+@pytest.mark.parametrize("bad", [np.zeros(7, complex), np.array(["0"] * 7), np.array([None] * 7, dtype=object),
+                                 [0j] * 7])
+def test_only_real_numeric_actions(env, bad):
+    env.reset(seed=0)
+    before = env.get_state()["elapsed"]
+    with pytest.raises(ValueError, match="real numeric"):
+        env.step(bad)
+    assert env.get_state()["elapsed"] == before  # nothing stepped
+    env.step(np.zeros(7, np.int64))  # integers are real numbers
+
+
+def _same(a, b):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b)
+    return a == b
+
+
+@pytest.mark.parametrize("entry", ["rng", "task", "touch", "elapsed"])
+def test_a_failed_set_state_leaves_the_env_as_it_was(env, entry):
+    env.reset(seed=1)
+    for _ in range(5):
+        env.step(env.expert_action())
+    good = env.get_state()
+    env.reset(seed=2)
+    for _ in range(3):
+        env.step(env.expert_action())
+    current = env.get_state()
+    bad = dict(good)
+    bad[entry] = {"garbage": object()} if entry != "elapsed" else "not a number"
+    with pytest.raises(Exception):  # noqa: B017 - any rejection, as long as nothing changed
+        env.set_state(bad)
+    assert _same(env.get_state(), current)
+    with pytest.raises(ValueError, match="lacks entries"):
+        env.set_state({"physics": good["physics"]})
+    assert _same(env.get_state(), current)
+
+
+def test_is_success_mirrors_success(env):
+    _, info = env.reset(seed=0)
+    assert info["is_success"] is info["success"] is False
+    for _ in range(env.max_episode_steps):
+        _, _, term, trunc, info = env.step(env.expert_action())
+        assert info["is_success"] == info["success"]
+        if info["success"] or term or trunc:
+            break
+    assert info["is_success"] is True
