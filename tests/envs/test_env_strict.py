@@ -75,3 +75,29 @@ def test_is_success_mirrors_success(env):
         if info["success"] or term or trunc:
             break
     assert info["is_success"] is True
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(observe_rgb="no"), "observe_rgb must be True or False"),
+    (dict(obs_state=1), "obs_state must be True or False"),
+    (dict(max_episode_steps=0), "max_episode_steps must be >= 1"),
+    (dict(max_episode_steps=-1), "max_episode_steps must be >= 1"),
+    (dict(max_episode_steps=10.0), "max_episode_steps must be an integer"),
+    (dict(impratio=-1.0), "impratio must be > 0"),
+    (dict(noslip_iterations=-2), "noslip_iterations must be >= 0"),
+    (dict(control_hz=float("nan")), "control_hz must be finite"),
+    (dict(timestep="0.002"), "timestep must be a real number"),
+    (dict(camera_size=(64.5, 64)), r"camera_size\[0\] must be an integer"),
+    (dict(camera_size=(64,)), r"camera_size must be \(height, width\)"),
+    (dict(camera_size=(0, 64)), r"camera_size\[0\] must be >= 1"),
+])
+def test_bad_config_fields_are_named(kw, match):
+    with pytest.raises(ValueError, match=match):
+        tacbench.make("stack_cube", render_mode=None, **kw)
+
+
+def test_good_config_values_of_other_types_are_accepted():
+    e = tacbench.make("stack_cube", render_mode=None, observe_rgb=np.bool_(False), max_episode_steps=np.int64(7),
+                      camera_size=[32, 48])
+    assert e.max_episode_steps == 7 and e.cfg.sim.camera_size == (32, 48)
+    e.close()

@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from tacbench import sensors
+from tacbench._checks import flag, integer
 from tacbench.envs.touch import Touch, robot_config_for
 from tacbench.sim import SimConfig, World, new_scene
 from tacbench.tasks import get_task
@@ -40,6 +41,16 @@ class EnvConfig:
     max_episode_steps: int | None = None
     terminate_on_success: bool = False
     obs_state: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sensor, str):
+            raise ValueError(f"EnvConfig.sensor must be a sensor name, got {self.sensor!r}")
+        if not isinstance(self.sim, SimConfig):
+            raise ValueError(f"EnvConfig.sim must be a SimConfig, got {type(self.sim).__name__}")
+        for name in ("observe_rgb", "terminate_on_success", "obs_state"):
+            flag(f"EnvConfig.{name}", getattr(self, name))
+        if self.max_episode_steps is not None:
+            integer("EnvConfig.max_episode_steps", self.max_episode_steps, 1)
 
 
 def state_layout(task) -> tuple[tuple[str, int], ...]:
@@ -83,7 +94,7 @@ def make_config(sensor: str = "none", **kwargs: Any) -> EnvConfig:
         )
     if sim_kw:
         env_kw["sim"] = dataclasses.replace(env_kw.get("sim", SimConfig()), **sim_kw)
-    if "camera_size" in sim_kw:
+    if "camera_size" in sim_kw and isinstance(sim_kw["camera_size"], list):
         env_kw["sim"] = dataclasses.replace(env_kw["sim"], camera_size=tuple(sim_kw["camera_size"]))
     return EnvConfig(sensor=sensor, **env_kw)
 
@@ -126,7 +137,8 @@ class TacBenchEnv(gym.Env):
         self.touch.bind(self.world.model)
         self.task.bind(self.world)
         self.metadata = {**self.metadata, "render_fps": sim_cfg.control_hz}
-        self.max_episode_steps = self.cfg.max_episode_steps or self.task.max_episode_steps
+        self.max_episode_steps = (self.task.max_episode_steps if self.cfg.max_episode_steps is None
+                                  else self.cfg.max_episode_steps)
         # Samples spanning the hold time: 0.5 s at 20 Hz is 11 consecutive samples (t0 ... t0 + 0.5 s).
         self._hold_steps = int(np.floor(self.task.success_hold_s * sim_cfg.control_hz + 1e-9)) + 1
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from tacbench._checks import integer, real
 from tacbench.sim import controller as ctl
 from tacbench.sim.panda import FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
 
@@ -45,17 +46,24 @@ class SimConfig:
     controller: ctl.ControllerConfig = field(default_factory=ctl.ControllerConfig)
 
     def __post_init__(self) -> None:
-        if self.timestep <= 0:
-            raise ValueError(f"SimConfig.timestep must be positive, got {self.timestep}")
-        if self.control_hz <= 0:
-            raise ValueError(f"SimConfig.control_hz must be positive, got {self.control_hz}")
+        real("SimConfig.timestep", self.timestep, 0.0, low_open=True)
+        real("SimConfig.control_hz", self.control_hz, 0.0, low_open=True)
+        real("SimConfig.impratio", self.impratio, 0.0, low_open=True)
+        integer("SimConfig.noslip_iterations", self.noslip_iterations, 0)
+        size = self.camera_size
+        if not isinstance(size, (tuple, list)) or len(size) != 2:
+            raise ValueError(f"SimConfig.camera_size must be (height, width), got {size!r}")
+        for i, n in enumerate(size):
+            integer(f"SimConfig.camera_size[{i}]", n, 1)
+        if not isinstance(self.robot, PandaConfig):
+            raise ValueError(f"SimConfig.robot must be a PandaConfig, got {type(self.robot).__name__}")
+        if not isinstance(self.controller, ctl.ControllerConfig):
+            raise ValueError(f"SimConfig.controller must be a ControllerConfig, got {type(self.controller).__name__}")
         ratio = 1.0 / (self.control_hz * self.timestep)
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
                 f"SimConfig: 1/(control_hz*timestep) must be a whole number of substeps, got {ratio:.4f}"
             )
-        if len(self.camera_size) != 2 or min(self.camera_size) <= 0:
-            raise ValueError(f"SimConfig.camera_size must be (height, width) > 0, got {self.camera_size}")
 
     @property
     def substeps(self) -> int:
