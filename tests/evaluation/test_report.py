@@ -123,3 +123,16 @@ def test_cells_show_the_95_percent_interval_when_results_have_one(tmp_path):
     row = next(csv.DictReader(io.StringIO(table_csv)))
     assert float(row["cma ci95_lo"]) == pytest.approx(100 * lo, abs=0.01)
     assert float(row["cma ci95_hi"]) == pytest.approx(100 * hi, abs=0.01)
+
+
+def test_ablation_labels_name_only_modalities_the_data_had():
+    import dataclasses
+
+    from tacbench.evaluation.policy_eval import _variant_label
+    from tacbench.policies.architectures import TransformerConfig
+
+    cfg = dataclasses.replace(TransformerConfig(), modalities=("proprio",))
+    assert _variant_label("transformer", cfg, (), ("touch", "proprio")) == "transformer (-touch)"
+    assert _variant_label("transformer", cfg, ()) == "transformer (-vision, -touch)"
+    assert _variant_label("transformer", TransformerConfig(), (("touch", "zero"),), ("touch", "proprio")) == \
+        "transformer (touch=zero)"

@@ -139,13 +139,15 @@ def _tuple_options(pairs) -> tuple[tuple[str, Any], ...]:
     return tuple((str(k), fix(v)) for k, v in pairs)
 
 
-def _variant_label(policy: str, policy_cfg, corrupt) -> str:
-    """The architecture column of the report: policy name plus its ablation switches."""
+def _variant_label(policy: str, policy_cfg, corrupt, available: tuple[str, ...] | None = None) -> str:
+    """The architecture column of the report: policy name plus its ablation switches. A
+    dropped modality is tagged only if the training data had it (``available``: the modalities
+    of the run's feature spec), so a camera-less store's touch ablation reads ``-touch``."""
     from tacbench.policies.config import MODALITIES
 
     tags = []
     mods = tuple(getattr(policy_cfg, "modalities", MODALITIES))
-    tags += [f"-{m}" for m in MODALITIES if m not in mods]
+    tags += [f"-{m}" for m in MODALITIES if m not in mods and (available is None or m in available)]
     if getattr(policy_cfg, "gates", True) is False:
         tags.append("no-gates")
     if getattr(policy_cfg, "freeze_experts", False):
@@ -209,7 +211,8 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
         env.close()
     out = Path(cfg.out) if cfg.out else run / f"eval_{task}_{sensor}.json"
     return {"run": str(run), "task": task, "sensor": sensor, "env_options": [list(p) for p in env_options],
-            "policy": train_cfg.policy, "label": _variant_label(train_cfg.policy, train_cfg.policy_cfg, cfg.corrupt),
+            "policy": train_cfg.policy, "label": _variant_label(train_cfg.policy, train_cfg.policy_cfg, cfg.corrupt,
+                                                                  tuple(m for m, keys in modality_keys(spec).items() if keys)),
             "checkpoint_step": info["step"], "max_steps": max_steps, "fps": fps, "n_action_steps": n_act,
             "corrupt": [list(p) for p in cfg.corrupt], "device": cfg.device, "out": str(out),
             "video_dir": str(out.with_name(out.stem + "_videos")), "train_seeds": train_seeds}
