@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from tacbench.cli.main import main
 
 
@@ -42,3 +44,17 @@ def test_the_command_line_needs_no_optional_dependency_to_start():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_bad_paths_and_values_exit_2_with_a_message(tmp_path, capsys):
+    pytest.importorskip("zarr")
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["dataset", "info", str(afile)]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert main(["collect", "--task", "stack_cube", "--episodes", "1", "--out", str(afile / "x"), "--no-progress"]) == 2
+    assert "afile" in capsys.readouterr().err
+    for depths in ("100", "nan", "-1", "a,b"):
+        assert main(["tactile", "--sensor", "flexitac", f"--depths={depths}", "--out", str(tmp_path / "t.png")]) == 2
+        assert "depths" in capsys.readouterr().err
+    assert not (tmp_path / "t.png").exists()

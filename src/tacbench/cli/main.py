@@ -36,7 +36,10 @@ def _cmd_tactile(args: argparse.Namespace) -> int:
     from tacbench.sensors.probe import render_probe_strip
 
     out = args.out or f"tactile_{args.sensor}_{args.probe}.png"
-    depths = tuple(float(d) for d in args.depths.split(","))
+    try:
+        depths = tuple(float(d) for d in args.depths.split(","))
+    except ValueError as exc:
+        raise ValueError(f"--depths must be comma-separated numbers [mm], got {args.depths!r}") from exc
     strip = render_probe_strip(args.sensor, args.probe, depths, out, shear_mm=args.shear)
     print(f"wrote {out} ({strip.shape[1]}x{strip.shape[0]} px): {args.probe} at {depths} mm, "
           f"then dragged {args.shear} mm along +x")
@@ -86,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, ImportError, RuntimeError) as err:
+    except (ValueError, ImportError, RuntimeError, OSError) as err:
         print(f"tacbench {args.command}: error: {err}", file=sys.stderr)
         return 2
 

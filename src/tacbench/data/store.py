@@ -194,8 +194,10 @@ class EpisodeStore:
     def open(cls, path: str | os.PathLike) -> EpisodeStore:
         """Open an existing store; raises :class:`StoreError` naming what is wrong."""
         root = Path(path)
-        if not root.is_dir():
+        if not root.exists():
             raise StoreError(f"{root} is not a dataset directory (it does not exist)")
+        if not root.is_dir():
+            raise StoreError(f"{root} is not a dataset directory (it is a file)")
         if not (root / "zarr.json").exists():
             raise StoreError(f"{root} is not a Tac-Bench episode store (no zarr.json at its root)")
         node = _read_json(root / "zarr.json", f"dataset {root}")

@@ -109,6 +109,13 @@ def probe_frames(sensor: SensorSpec | str, probe: str, depths_mm, shear_mm: floa
     observation arrays and a caption per frame."""
     scene = build_probe_scene(sensor, probe)
     sensor = scene.sensor
+    depths_mm = [float(d) for d in depths_mm]
+    bad = [d for d in depths_mm if not (np.isfinite(d) and 0.0 <= d <= sensor.max_depth_mm)]
+    if bad:
+        raise ValueError(f"probe depths must be finite and within the {sensor.name} gel's 0-{sensor.max_depth_mm:g} mm "
+                         f"(max_depth_mm), got {bad}")
+    if not (np.isfinite(shear_mm) and shear_mm >= 0):
+        raise ValueError(f"shear_mm must be finite and >= 0, got {shear_mm}")
     tracker = ShearTracker(sensor, 1)
     frames, captions = [], []
 
