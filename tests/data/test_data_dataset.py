@@ -186,3 +186,18 @@ def test_collected_store_serves_windows(rgb_store):
     item = ds[len(ds) - 1]
     assert item["obs"]["rgb"].shape == (2, 3, 32, 32) and item["action"].shape == (16, 7)
     assert ds.feature_spec.obs["proprio"].shape == (22,)
+
+
+@pytest.mark.parametrize("damage", ["zeros", "truncate", "no_sidecar"])
+def test_a_damaged_cache_is_rebuilt_not_used(synth, tmp_path, damage):
+    cfg = DatasetConfig(path=synth, resize={"rgb": (4, 4)})
+    expected = WindowDataset(cfg)._data["rgb"].copy()
+    (path,) = (tmp_path / "ds" / "cache").glob("rgb_*.npy")
+    if damage == "zeros":
+        np.save(path, np.zeros_like(expected))
+    elif damage == "truncate":
+        path.write_bytes(path.read_bytes()[:200])
+    else:
+        path.with_name(path.name + ".blake2b").unlink()
+    np.testing.assert_array_equal(WindowDataset(cfg)._data["rgb"], expected)
+    np.testing.assert_array_equal(np.load(path), expected)  # and repaired on disk

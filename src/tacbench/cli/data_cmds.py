@@ -45,6 +45,21 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     info = run(InfoConfig(path=args.dir, verify=args.verify))
     print(json.dumps(info, indent=2) if args.json else format_info(info))
+    return 1 if info.get("damaged_episodes") else 0
+
+
+def _cmd_repair(args: argparse.Namespace) -> int:
+    from tacbench.data.store import EpisodeStore
+
+    store = EpisodeStore.open(args.dir)
+    with store.lock():
+        bad = store.damaged()
+        if bad:
+            store.remove_attempts(sorted(bad))
+    print(json.dumps({"path": str(store.root), "checked_episodes": len(store.episodes()) + len(bad),
+                      "dropped_attempts": sorted(bad), "reasons": {str(a): m for a, m in bad.items()},
+                      "next": ("rerun the same `tacbench collect` command to re-collect them (same seeds)"
+                               if bad else "nothing to repair")}, indent=2))
     return 0
 
 
@@ -98,6 +113,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--json", action="store_true", help="print JSON")
     q.add_argument("--verify", action="store_true", help="read everything and check checksums")
     q.set_defaults(func=_cmd_info)
+    q = dsub.add_parser("repair", help="verify every episode and drop the damaged ones (then rerun collect)")
+    q.add_argument("dir", help="dataset directory")
+    q.set_defaults(func=_cmd_repair)
     q = dsub.add_parser("video", help="video of one episode (camera + tactile panels)")
     q.add_argument("dir", help="dataset directory")
     q.add_argument("--episode", type=int, default=0, help="episode position (0-based, attempt order)")

@@ -30,7 +30,9 @@ from tacbench._ray import connect as connect_ray
 from tacbench.data.store import (
     SEED_RULE,
     EpisodeStore,
+    StoreError,
     commit_episode,
+    damage_report,
     derive_seed,
     features_from_space,
 )
@@ -467,6 +469,9 @@ def run(cfg: CollectConfig) -> dict[str, Any]:
             if r.seed != derive_seed(cfg.base_seed, r.attempt):
                 raise ValueError(f"{r.path}: seed {r.seed} is not attempt {r.attempt}'s seed under base seed "
                                  f"{cfg.base_seed} (mixed store?)")
+        bad = store.damaged()  # a resume builds on the stored episodes: check them first
+        if bad:
+            raise StoreError(damage_report(store.root, bad))
         resumed = len(done)
         tries: dict[int, int] = {}
         given_up: dict[int, str] = {}

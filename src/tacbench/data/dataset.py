@@ -25,7 +25,7 @@ import numpy as np
 from tacbench._deps import require
 from tacbench.data import stats as _stats
 from tacbench.data.features import Feature, FeatureSpec, kind_of, modality_of
-from tacbench.data.store import EpisodeRecord, EpisodeStore, StoreError
+from tacbench.data.store import EpisodeRecord, EpisodeStore, StoreError, checksum
 
 torch = require("torch", "the training dataset")
 
@@ -192,18 +192,24 @@ class WindowDataset(torch.utils.data.Dataset):
             h.update(f"{r.attempt}:{r.attrs['checksums'][key]}".encode())
         cache_dir = Path(self.cfg.cache_dir) if self.cfg.cache_dir else self.store.root / "cache"
         path = cache_dir / f"{key}_{size[0]}x{size[1]}_{h.hexdigest()}.npy"
-        if path.exists():
+        # The file name is keyed by the source episodes' checksums; the sidecar holds the
+        # cache's own checksum, so a damaged cache (truncated, zeroed, edited) is rebuilt.
+        sidecar = path.with_name(path.name + ".blake2b")
+        if path.exists() and sidecar.exists():
             try:
-                arr = np.load(path)
-                if len(arr) == int(self.episode_ends[-1]):
+                arr = np.load(path, allow_pickle=False)
+                if len(arr) == int(self.episode_ends[-1]) and checksum(arr) == sidecar.read_text().strip():
                     return arr
             except (OSError, ValueError):
                 pass  # damaged cache: rebuild
         arr = np.concatenate([resize_frames(self.store.read_episode(r, keys=[key], verify=True)[key], size)
                               for r in self.records])
         cache_dir.mkdir(parents=True, exist_ok=True)
-        tmp = cache_dir / f".{path.name}.{uuid.uuid4().hex[:8]}.npy"
+        tag = uuid.uuid4().hex[:8]
+        tmp, tmp_sum = cache_dir / f".{path.name}.{tag}.npy", cache_dir / f".{sidecar.name}.{tag}"
         np.save(tmp, arr)
+        tmp_sum.write_text(checksum(arr))
+        os.replace(tmp_sum, sidecar)
         os.replace(tmp, path)
         return arr
 

@@ -13,7 +13,9 @@ from tacbench.data.store import EpisodeStore
 class InfoConfig:
     """Attributes:
         path: the episode store directory.
-        verify: read every episode and check its checksums (slow for big stores).
+        verify: read every episode and check its checksums (slow for big stores); without it
+            the summary says ``verified: false`` (the layout and metadata were checked, not the
+            frames).
     """
 
     path: str = ""
@@ -62,8 +64,11 @@ def run(cfg: InfoConfig) -> dict[str, Any]:
         "tacbench_version": store.meta.get("tacbench_version"),
         "created_utc": store.meta.get("created_utc"),
     }
+    out["verified"] = bool(cfg.verify)
     if cfg.verify:
-        out["verified_episodes"] = store.verify()
+        bad = store.damaged()
+        out["verified_episodes"] = len(stored)
+        out["damaged_episodes"] = {str(a): msg for a, msg in bad.items()}
     return out
 
 
@@ -81,6 +86,13 @@ def format_info(info: dict[str, Any]) -> str:
     for k, v in info["keys"].items():
         lines.append(f"  {k:16s} {str(tuple(v['shape'])):18s} {v['dtype']:8s} {v['bytes'] / 1e6:9.2f} "
                      f"{v['bytes_per_frame'] / 1e3:9.2f}")
-    if "verified_episodes" in info:
+    if not info["verified"]:
+        lines.append("  checksums not verified (layout and metadata only; --verify reads every frame)")
+    elif info["damaged_episodes"]:
+        lines.append(f"  DAMAGED: {len(info['damaged_episodes'])} of {info['verified_episodes']} episodes fail their "
+                     f"checksums (attempts {', '.join(info['damaged_episodes'])}); repair: tacbench dataset repair "
+                     f"{info['path']}")
+        lines += [f"    {msg}" for msg in list(info["damaged_episodes"].values())[:5]]
+    else:
         lines.append(f"  verified {info['verified_episodes']} episodes against their checksums: OK")
     return "\n".join(lines)

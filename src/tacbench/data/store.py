@@ -321,9 +321,11 @@ class EpisodeStore:
         group = zarr.open_group(str(rec.path / "data"), mode="r", zarr_format=3)
         return {key: group[key] for key in self.features}
 
-    def read_episode(self, rec: EpisodeRecord, keys: Sequence[str] | None = None, verify: bool = False) -> dict[str, np.ndarray]:
-        """All frames of one stored episode as numpy arrays (optionally checked against the
-        checksums recorded when it was written)."""
+    def read_episode(self, rec: EpisodeRecord, keys: Sequence[str] | None = None, verify: bool = True) -> dict[str, np.ndarray]:
+        """All frames of one stored episode as numpy arrays, checked against the checksums
+        recorded when it was written (a mismatch raises :class:`StoreError`). ``verify=False``
+        skips the check (a blake2b pass over the bytes read, which costs less than decompressing
+        them: benchmarks/RESULTS.md, "Data layer")."""
         arrs = self.arrays(rec)
         out = {}
         for key in keys or list(self.features):
@@ -340,11 +342,25 @@ class EpisodeStore:
         return out
 
     def verify(self) -> int:
-        """Read every stored episode and check its checksums; returns the number checked."""
-        recs = self.episodes()
-        for rec in recs:
-            self.read_episode(rec, verify=True)
-        return len(recs)
+        """Read every stored episode and check its checksums; returns the number checked.
+        Raises :class:`StoreError` naming every damaged episode (see :meth:`damaged`)."""
+        bad = self.damaged()
+        if bad:
+            raise StoreError(damage_report(self.root, bad))
+        return len(self.episodes())
+
+    def damaged(self) -> dict[int, str]:
+        """{attempt: what is wrong} for every stored episode whose data cannot be read or does
+        not match its checksums (empty for a healthy store)."""
+        bad = {}
+        for rec in self.episodes():
+            if not rec.stored:
+                continue
+            try:
+                self.read_episode(rec, verify=True)
+            except StoreError as err:
+                bad[rec.attempt] = str(err)
+        return bad
 
     # --- writing ------------------------------------------------------------------------------
     @property
@@ -500,6 +516,15 @@ def commit_episode(root: Path, attempt: int, arrays: Mapping[str, np.ndarray] | 
         shutil.rmtree(tmp, ignore_errors=True)
         return False
     return True
+
+
+def damage_report(root: Path, bad: Mapping[int, str]) -> str:
+    """The error text for damaged episodes: which, why, and the one command that repairs them."""
+    lines = [f"{root}: {len(bad)} damaged episode(s), attempts {sorted(bad)}:"]
+    lines += [f"  {msg}" for msg in list(bad.values())[:5]] + (["  ..."] if len(bad) > 5 else [])
+    lines.append(f"repair: `tacbench dataset repair {root}` drops them; rerunning the same `tacbench collect` "
+                 "then re-collects them (same seeds)")
+    return "\n".join(lines)
 
 
 def _short(v: Any, n: int = 120) -> str:
