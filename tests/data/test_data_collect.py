@@ -68,7 +68,7 @@ def test_resume_after_kill_gives_the_uninterrupted_dataset(tmp_path, lowdim_refe
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             eps = out / "episodes"
-            if eps.exists() and len([p for p in eps.iterdir() if not p.name.startswith(".")]) >= 2:
+            if eps.exists() and len([p for p in eps.iterdir() if p.is_dir() and not p.name.startswith(".")]) >= 2:
                 break
             assert proc.poll() is None, "collection ended before it could be killed"
             time.sleep(0.05)

@@ -79,3 +79,16 @@ def test_info_says_whether_it_verified_and_repair_then_recollect_restores(damage
     for ra, rb in zip(a.episodes(), b.episodes()):
         assert ra.seed == rb.seed
         np.testing.assert_array_equal(a.read_episode(ra)["action"], b.read_episode(rb)["action"])
+
+
+def test_the_store_is_valid_zarr_all_the_way_down(clean_store):
+    import warnings
+
+    import zarr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        root = zarr.open_group(str(clean_store), mode="r")
+        assert {"episodes", "meta"} <= set(root.keys())
+        ep = root["episodes"]["000000"]["data"]
+        assert ep["action"].shape[1] == 7

@@ -234,14 +234,24 @@ class EpisodeStore:
                     f"{store.meta.get('sensor')!r} that differs from this collection in:\n" + "\n".join(lines)
                     + "\nrefusing to mix datasets: choose another --out directory"
                 )
+            store._ensure_group_nodes()
             return store
         if root.exists() and any(root.iterdir()):
             raise StoreError(f"{root} exists, is not empty and is not a Tac-Bench episode store; refusing to write into it")
         root.mkdir(parents=True, exist_ok=True)
         node = {"zarr_format": 3, "node_type": "group", "attributes": meta}
         _atomic_write_text(root / "zarr.json", json.dumps(node, indent=2))
-        (root / "episodes").mkdir(exist_ok=True)
-        return cls(root, meta)
+        store = cls(root, meta)
+        store._ensure_group_nodes()
+        return store
+
+    def _ensure_group_nodes(self) -> None:
+        """``episodes/`` is a zarr group too, so the whole store opens as one valid zarr
+        hierarchy (stores written before this have it added when reopened for writing)."""
+        (self.root / "episodes").mkdir(exist_ok=True)
+        node = self.root / "episodes" / "zarr.json"
+        if not node.exists():
+            _atomic_write_text(node, json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}}, indent=2))
 
     # --- metadata -----------------------------------------------------------------------------
     @property
@@ -273,7 +283,7 @@ class EpisodeStore:
             raise StoreError(f"{self.root} lacks its episodes/ directory (partial or damaged store)")
         records = []
         for entry in sorted(ep_dir.iterdir()):
-            if entry.name.startswith("."):
+            if entry.name.startswith(".") or entry.name == "zarr.json":
                 continue
             records.append(self._record(entry))
         return records
@@ -378,9 +388,10 @@ class EpisodeStore:
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
-        """Exclusive writer lock for the duration of a collection (released if the process dies)."""
-        path = self.root / ".lock"
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        """Exclusive writer lock for the duration of a collection (released if the process dies).
+        The lock is held on the root ``zarr.json``, written once at creation and never replaced,
+        so the store needs no lock file outside its zarr hierarchy."""
+        fd = os.open(self.root / "zarr.json", os.O_RDONLY)
         try:
             try:
                 import fcntl
