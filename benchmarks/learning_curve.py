@@ -1,7 +1,7 @@
 """Success against training steps: evaluate every checkpoint of one or more runs.
 
     python benchmarks/learning_curve.py runs/table2_cpu/stack_cube/transformer [RUN ...] \\
-        --episodes 10 --seeds 2 --out benchmarks/learning_curve_cpu.png
+        --episodes 10 --seeds 2 [--steps 2000,4000,6000] --out benchmarks/learning_curve_cpu.png
 
 Needs matplotlib (`pip install matplotlib`). Each checkpoint is evaluated with the frozen protocol (``tacbench eval --checkpoint``; results
 go to ``RUN/curve/step_N.json`` and are reused when present). Prints one JSON line per point
@@ -22,14 +22,19 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--steps", default=None, help="comma-separated checkpoint steps to evaluate (default: all)")
     p.add_argument("--out", default="benchmarks/learning_curve_cpu.png")
     args = p.parse_args()
 
     from tacbench.evaluation.policy_eval import EvalConfig, run
+    from tacbench.policies.train import complete_checkpoints
 
+    wanted = None if args.steps is None else {int(s) for s in args.steps.split(",")}
     rows = []
     for r in map(Path, args.runs):
-        for ck in sorted(p.name for p in (r / "checkpoints").glob("step_*") if (p / "state.pt").exists()):
+        for ck in complete_checkpoints(r):
+            if wanted is not None and int(ck.split("_")[1]) not in wanted:
+                continue
             out = r / "curve" / f"{ck}.json"
             if out.exists():
                 res = json.loads(out.read_text())
