@@ -77,3 +77,27 @@ def test_the_cli_exits_2_naming_the_pointer(trained, tmp_path, capsys):
     assert main(["eval", "--run", str(dst), "--episodes", "1", "--seeds", "1", "--out", str(tmp_path / "e.json"),
                  "--no-progress"]) == 2
     assert "checkpoints/latest" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, content", [
+    ("checkpoints/step_0000004/ema.safetensors", b"garbage"),
+    ("checkpoints/step_0000004/ema.safetensors", None),  # truncated
+    ("config.json", b"{not json"),
+    ("config.json", b"[1, 2]"),
+])
+def test_damaged_run_files_are_named_in_the_error(trained, tmp_path, name, content):
+    _, dst = _copy(trained, tmp_path)
+    path = dst / name
+    path.write_bytes(path.read_bytes()[:100] if content is None else content)
+    with pytest.raises(CheckpointError, match=name.split("/")[-1]):
+        load_policy(dst)
+    assert main(["eval", "--run", str(dst), "--episodes", "1", "--seeds", "1", "--out", str(tmp_path / "e.json"),
+                 "--no-progress"]) == 2
+
+
+@pytest.mark.parametrize("content", [b"garbage", b""])
+def test_a_damaged_training_state_is_named_on_resume(trained, tmp_path, content):
+    cfg, dst = _copy(trained, tmp_path)
+    (dst / "checkpoints" / "step_0000004" / "state.pt").write_bytes(content)
+    with pytest.raises(CheckpointError, match=r"step_0000004/state\.pt"):
+        run(dataclasses.replace(cfg, steps=6))

@@ -27,7 +27,7 @@ def test_one_demonstration_overfit_succeeds_closed_loop(tmp_path):
     rec = EpisodeStore.open(tmp_path / "ds").episodes()[0]
     demo = EpisodeStore.open(tmp_path / "ds").read_episode(rec)
     assert np.abs(demo["action"][:, 3:5]).max() < 1e-9 and set(np.unique(demo["action"][:, 6])) == {-1.0, 1.0}
-    run(cpu("transformer", data=str(tmp_path / "ds"), out=str(tmp_path / "run"), progress=False))
+    run(cpu("transformer", data=str(tmp_path / "ds"), out=str(tmp_path / "run"), progress=False, steps=3000))
     runner = PolicyRunner.from_run(str(tmp_path / "run"))  # the preset's receding horizon
     env = tacbench.make("stack_cube", sensor="none", terminate_on_success=True, **dict(opts))
     obs, info = env.reset(seed=rec.seed)

@@ -287,9 +287,15 @@ def _save_weights(module: torch.nn.Module, path: Path) -> None:
 def _load_weights(module: torch.nn.Module, path: Path, strict: bool = True) -> None:
     load_file = require("safetensors.torch", "loading checkpoints").load_file
 
-    state = load_file(str(path))
+    try:
+        state = load_file(str(path))
+    except Exception as exc:  # truncated or garbage file: safetensors raises its own errors
+        raise CheckpointError(f"{path}: cannot be read as safetensors weights ({type(exc).__name__}: {exc})") from exc
     if strict:
-        module.load_state_dict(state)
+        try:
+            module.load_state_dict(state)
+        except RuntimeError as exc:
+            raise CheckpointError(f"{path}: weights do not fit the model in {CONFIG_FILE} ({exc})") from exc
         return
     own = module.state_dict()
     module.load_state_dict({k: v for k, v in state.items() if k in own and own[k].shape == v.shape}, strict=False)
@@ -328,6 +334,31 @@ def checkpoint_dir(run: str | Path, name: str, what: str = "checkpoint",
         raise CheckpointError(f"{what} {name!r}: {path} is not a complete checkpoint (missing {missing}); "
                               f"complete checkpoints in {ck}: {have or 'none'}")
     return path
+
+
+def read_json(path: Path, what: str) -> dict[str, Any]:
+    """A run's JSON file, or a :class:`CheckpointError` naming it and what is wrong."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: missing ({what})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path}: not valid JSON ({what}): {exc}") from exc
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path}: expected a JSON object ({what}), got {type(data).__name__}")
+    return data
+
+
+def load_state(path: Path, device) -> dict[str, Any]:
+    """A checkpoint's ``state.pt`` (optimiser, schedule, generator), tensors only
+    (``weights_only=True``); errors name the file."""
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"{path}: cannot be read as a training state ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(state, dict) or "step" not in state:
+        raise CheckpointError(f"{path}: not a training state (no 'step')")
+    return state
 
 
 def latest_checkpoint(run: str | Path, files: tuple[str, ...] = _CHECKPOINT_FILES) -> Path | None:
@@ -378,10 +409,13 @@ def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoi
     directory: the latest checkpoint (or ``checkpoint``, a directory name), EMA weights unless
     ``ema=False``."""
     run = Path(run)
-    info = json.loads((run / CONFIG_FILE).read_text())
-    cfg = config_from_dict(info["train"])
-    spec = FeatureSpec.from_dict(info["feature_spec"])
-    normalizer = Normalizer.from_dict(info["normalizer"])
+    info = read_json(run / CONFIG_FILE, "the run's configuration")
+    try:
+        cfg = config_from_dict(info["train"])
+        spec = FeatureSpec.from_dict(info["feature_spec"])
+        normalizer = Normalizer.from_dict(info["normalizer"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{run / CONFIG_FILE}: not a policy run configuration ({type(exc).__name__}: {exc})") from exc
     path = checkpoint_dir(run, checkpoint) if checkpoint else latest_checkpoint(run)
     if path is None:
         raise CheckpointError(f"{run} has no checkpoint yet")
@@ -393,7 +427,9 @@ def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoi
 
 # --- the loop --------------------------------------------------------------------------------
 def _check_resume(run: Path, cfg: TrainConfig) -> None:
-    old = json.loads((run / CONFIG_FILE).read_text())["train"]
+    old = read_json(run / CONFIG_FILE, "the run's configuration").get("train")
+    if not isinstance(old, dict):
+        raise CheckpointError(f"{run / CONFIG_FILE}: has no 'train' configuration")
     new = json.loads(json.dumps(config_to_dict(cfg)))
     diff = sorted(k for k in set(old) | set(new) if k not in _RESUMABLE and old.get(k) != new.get(k))
     if diff:
@@ -468,7 +504,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         _check_resume(run_dir, cfg)
         _load_weights(policy, resume_from / "model.safetensors")
         _load_weights(ema, resume_from / "ema.safetensors")
-        state = torch.load(resume_from / "state.pt", map_location=device, weights_only=True)
+        state = load_state(resume_from / "state.pt", device)
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         sched.lr_lambdas = [lambda s: lr_factor(s, cfg.warmup_steps, cfg.steps)]

@@ -38,7 +38,9 @@ from tacbench.policies.train import (
     _write_plot,
     CheckpointError,
     batch_indices,
+    load_state,
     lr_factor,
+    read_json,
 )
 from tacbench.policies.train import latest_checkpoint as _latest_checkpoint
 from tacbench.worldmodels.models import (
@@ -205,7 +207,7 @@ def load_model(run: str | Path, device: str = "cpu"):
     run = Path(run)
     if not (run / CONFIG_FILE).is_file():
         raise ValueError(f"{run} is not a world-model run (no {CONFIG_FILE})")
-    info = json.loads((run / CONFIG_FILE).read_text())
+    info = read_json(run / CONFIG_FILE, "the world-model run's configuration")
     if info.get("kind") != "worldmodel":
         raise ValueError(f"{run} is not a world-model run (it is a {info.get('kind', 'policy')} run)")
     cfg = config_from_dict(info["train"])
@@ -249,13 +251,15 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
     start = 0
     resume = latest_checkpoint(run_dir) if (run_dir / CONFIG_FILE).exists() else None
     if resume is not None:
-        old = json.loads((run_dir / CONFIG_FILE).read_text())["train"]
+        old = read_json(run_dir / CONFIG_FILE, "the world-model run's configuration").get("train")
+        if not isinstance(old, dict):
+            raise CheckpointError(f"{run_dir / CONFIG_FILE}: has no 'train' configuration")
         new = json.loads(json.dumps(config_to_dict(cfg)))
         diff = sorted(k for k in set(old) | set(new) if k not in _RESUMABLE and old.get(k) != new.get(k))
         if diff:
             raise ValueError(f"{run_dir} holds a run with a different configuration ({', '.join(diff)})")
         _load_weights(model, resume / "model.safetensors")
-        state = torch.load(resume / "state.pt", map_location=device, weights_only=True)
+        state = load_state(resume / "state.pt", device)
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
         sched.lr_lambdas = [lambda s: lr_factor(s, cfg.warmup_steps, cfg.steps)]
