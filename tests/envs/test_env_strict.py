@@ -101,3 +101,24 @@ def test_good_config_values_of_other_types_are_accepted():
                       camera_size=[32, 48])
     assert e.max_episode_steps == 7 and e.cfg.sim.camera_size == (32, 48)
     e.close()
+
+
+def test_pad_penetration_is_reported_and_overpress_flagged(env):
+    _, info = env.reset(seed=0)
+    assert info["pad_penetration_mm"] == [0.0, 0.0] and info["gel_overpress"] is False
+    peak = 0.0
+    for _ in range(60):
+        _, _, _, _, info = env.step(env.expert_action())
+        peak = max(peak, *info["pad_penetration_mm"])
+        assert info["gel_overpress"] is (max(info["pad_penetration_mm"]) > env.sensor.gel_thickness_mm)
+    assert 0.0 < peak < env.sensor.gel_thickness_mm  # the grasp indents the film, within its thickness
+    env.touch.penetration_m = np.array([0.0, 1.5 * env.sensor.gel_thickness_m])
+    assert env.touch.gel_events()["gel_overpress"] is True
+
+
+def test_no_touch_reports_zero_penetration():
+    e = tacbench.make("stack_cube", render_mode=None, observe_rgb=False)
+    _, info = e.reset(seed=0)
+    _, _, _, _, info = e.step(np.zeros(7, np.float32))
+    assert info["pad_penetration_mm"] == [0.0, 0.0] and info["gel_overpress"] is False
+    e.close()

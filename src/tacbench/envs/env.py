@@ -116,7 +116,8 @@ class TacBenchEnv(gym.Env):
 
     ``info``: ``success`` (the predicate has held for the task's hold time; also as
     ``is_success``, the key Gymnasium and Stable-Baselines3 tools read), ``success_now``,
-    ``success_ever``, ``sim_unstable``, and the task's metrics.
+    ``success_ever``, ``sim_unstable``, ``pad_penetration_mm`` and ``gel_overpress`` (a pad
+    indented deeper than its gel is thick: :meth:`Touch.gel_events`), and the task's metrics.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -310,4 +311,5 @@ class TacBenchEnv(gym.Env):
             "success_ever": bool(self._success_ever),
             "sim_unstable": bool(unstable),
             "elapsed_steps": self._elapsed,
+            **self.touch.gel_events(),
         }

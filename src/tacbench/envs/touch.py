@@ -41,6 +41,7 @@ class Touch:
         self._reader: sensors.TouchReader | None = None
         self._shear = sensors.ShearTracker(sensor, len(SIDES)) if sensor.has_touch else None
         self._last: dict[str, np.ndarray] | None = None
+        self.penetration_m = np.zeros(len(SIDES))  # per pad, at the last observation [m]
 
     @property
     def active(self) -> bool:
@@ -72,6 +73,17 @@ class Touch:
         if self._shear is not None:
             self._shear.reset()
         self._last = None
+        self.penetration_m = np.zeros(len(SIDES))
+
+    def gel_events(self) -> dict[str, Any]:
+        """``pad_penetration_mm`` (left, right): the deepest indentation of each pad at the last
+        observation, before the renderer's ``max_depth_mm`` clip; ``gel_overpress``: True when
+        a pad was indented deeper than its gel (or film) is thick, i.e. the object was driven
+        through the elastomer into the finger behind it (the simulation does not stop it;
+        the rendered image saturates). Zeros and False without touch."""
+        pen = getattr(self, "penetration_m", np.zeros(len(SIDES)))
+        return {"pad_penetration_mm": [float(1e3 * p) for p in pen],
+                "gel_overpress": bool(self.active and float(pen.max()) > self.sensor.gel_thickness_m)}
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """``tactile_left`` / ``tactile_right`` observations at the current state."""
@@ -80,6 +92,7 @@ class Touch:
         reading = self._reader.read(model, data)
         shear = self._shear.update(reading)
         self._last = {"depth": reading.depth, "shear": shear, "normal_force": reading.normal_force}
+        self.penetration_m = reading.depth.reshape(len(SIDES), -1).max(axis=1)
         if self.sensor.kind == "pressure":
             images, self._last["counts"] = sensors.render_pressure(self.sensor, reading.depth, rng, reading.normal_force)
         else:
@@ -110,3 +123,4 @@ class Touch:
         if self._shear is not None:
             self._shear.set_state(state)
         self._last = None
+        self.penetration_m = np.zeros(len(SIDES))
