@@ -13,7 +13,7 @@ OUT=${1:-runs/table2_cpu}
 EPS=${2:-20}
 export OUT EPS
 export DEMOS=${DEMOS:-100} NOISE=${NOISE:-0.1} SENSOR=${SENSOR:-flexitac} STEPS=${STEPS:-}
-TASKS=${TASKS:-"stack_cube peg_insertion ball_classification gears_assembly"}
+TASKS=${TASKS:-"stack_cube peg_insertion usb_insertion gears_assembly bulb_assembly ball_classification"}
 POLICIES=${POLICIES:-"transformer early_fusion cma cp"}
 ABLATE=${ABLATE:-"transformer"}
 JOBS=${JOBS:-2}
