@@ -334,8 +334,8 @@ class EpisodeStore:
     def read_episode(self, rec: EpisodeRecord, keys: Sequence[str] | None = None, verify: bool = True) -> dict[str, np.ndarray]:
         """All frames of one stored episode as numpy arrays, checked against the checksums
         recorded when it was written (a mismatch raises :class:`StoreError`). ``verify=False``
-        skips the check (a blake2b pass over the bytes read, which costs less than decompressing
-        them: benchmarks/RESULTS.md, "Data layer")."""
+        skips the check, a blake2b pass over the bytes read: 1.11-1.15x the read time of a
+        100-episode FlexiTac store (benchmarks/RESULTS.md, "Data layer")."""
         arrs = self.arrays(rec)
         out = {}
         for key in keys or list(self.features):
