@@ -14,6 +14,14 @@ import argparse
 import numpy as np
 
 
+def _short(v):
+    if isinstance(v, (float, np.floating)):
+        return round(float(v), 4)
+    if isinstance(v, (list, tuple)):
+        return [_short(x) for x in v]
+    return v
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run")
@@ -40,12 +48,14 @@ def main() -> None:
     for who in ("expert", "policy"):
         obs, info = env.reset(seed=seed)
         runner.reset()
-        keys = [k for k, v in info.items() if isinstance(v, (float, np.floating))]
+        env_keys = {"success", "is_success", "success_now", "success_ever", "sim_unstable", "elapsed_steps",
+                    "pad_penetration_mm", "gel_overpress"}
+        keys = [k for k in info if k not in env_keys]  # the task's metrics
         for t in range(env.unwrapped.max_episode_steps):
             a = env.unwrapped.expert_action() if who == "expert" else np.clip(runner.act(obs), -1, 1)
             obs, _, term, trunc, info = env.step(a)
             if t % args.every == 0 or term or trunc:
-                print(who, t, {k: round(float(info[k]), 4) for k in keys}, "action", np.round(a, 2), flush=True)
+                print(who, t, {k: _short(info[k]) for k in keys}, "action", np.round(a, 2), flush=True)
             if term or trunc:
                 break
         print(who, "success", bool(info["success"]), "steps", t + 1, flush=True)
