@@ -7,7 +7,8 @@ import pytest
 from conftest import tiny_config
 
 from tacbench.cli.main import main
-from tacbench.policies.train import CheckpointError, TrainConfig, latest_checkpoint, load_policy, run
+from tacbench.policies.checkpoint import CheckpointError, latest_checkpoint
+from tacbench.policies.train import TrainConfig, load_policy, run
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,8 @@ A run directory holds::
     RUN/checkpoints/step_0000100/      model.safetensors, ema.safetensors, state.pt
     RUN/checkpoints/latest             name of the newest complete checkpoint
 
+Checkpoint files are written and read by :mod:`tacbench.policies.checkpoint`.
+
 Several GPUs (or CPU processes): ``torchrun --nproc-per-node N -m tacbench train ...``.
 Under torchrun (``WORLD_SIZE`` > 1) the run is data-parallel with PyTorch DDP (NCCL on CUDA,
 Gloo on CPU): ``batch_size`` is the global batch, split in equal slices over the ranks; every
@@ -28,8 +30,6 @@ import dataclasses
 import json
 import math
 import os
-import re
-import shutil
 import time
 import uuid
 from dataclasses import dataclass
@@ -39,6 +39,16 @@ from typing import Any
 from tacbench._deps import require
 from tacbench.data.features import FeatureSpec
 from tacbench.data.stats import Normalizer
+from tacbench.policies.checkpoint import (
+    CheckpointError,
+    checkpoint_dir,
+    latest_checkpoint,
+    load_state,
+    load_weights,
+    read_json,
+    save_checkpoint,
+    save_weights,
+)
 from tacbench.policies.config import EncoderConfig, PolicyConfig, from_dict, to_dict
 from tacbench.policies.registry import get_policy, make_policy
 
@@ -278,130 +288,14 @@ def _to(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 
 
 # --- checkpoints -----------------------------------------------------------------------------
-def _save_weights(module: torch.nn.Module, path: Path) -> None:
-    save_file = require("safetensors.torch", "saving checkpoints").save_file
-
-    save_file({k: v.detach().contiguous().cpu() for k, v in module.state_dict().items()}, str(path))
-
-
-def _load_weights(module: torch.nn.Module, path: Path, strict: bool = True) -> None:
-    load_file = require("safetensors.torch", "loading checkpoints").load_file
-
-    try:
-        state = load_file(str(path))
-    except Exception as exc:  # truncated or garbage file: safetensors raises its own errors
-        raise CheckpointError(f"{path}: cannot be read as safetensors weights ({type(exc).__name__}: {exc})") from exc
-    if strict:
-        try:
-            module.load_state_dict(state)
-        except RuntimeError as exc:
-            raise CheckpointError(f"{path}: weights do not fit the model in {CONFIG_FILE} ({exc})") from exc
-        return
-    own = module.state_dict()
-    module.load_state_dict({k: v for k, v in state.items() if k in own and own[k].shape == v.shape}, strict=False)
-
-
-class CheckpointError(ValueError):
-    """A run's checkpoints cannot be used as they are (the message names the file)."""
-
-
-_CHECKPOINT_NAME = re.compile(r"step_\d{7}")
-_CHECKPOINT_FILES = ("model.safetensors", "ema.safetensors", "state.pt")
-
-
-def complete_checkpoints(run: str | Path, files: tuple[str, ...] = _CHECKPOINT_FILES) -> list[str]:
-    """Names of the run's complete checkpoint directories (all ``files`` present), oldest first."""
-    ck = Path(run) / "checkpoints"
-    if not ck.is_dir():
-        return []
-    return sorted(p.name for p in ck.iterdir() if _CHECKPOINT_NAME.fullmatch(p.name) and p.is_dir()
-                  and all((p / f).is_file() for f in files))
-
-
-def checkpoint_dir(run: str | Path, name: str, what: str = "checkpoint",
-                   files: tuple[str, ...] = _CHECKPOINT_FILES) -> Path:
-    """``RUN/checkpoints/NAME`` for a checkpoint name (``step_NNNNNNN``), refused unless the name
-    is exactly that form (no path: a pointer or argument cannot lead outside the run) and the
-    directory holds a complete checkpoint."""
-    ck = Path(run) / "checkpoints"
-    have = complete_checkpoints(run, files)
-    if not _CHECKPOINT_NAME.fullmatch(name):
-        raise CheckpointError(f"{what} {name!r} is not a checkpoint name (step_NNNNNNN); "
-                              f"complete checkpoints in {ck}: {have or 'none'}")
-    path = ck / name
-    if name not in have:
-        missing = [f for f in files if not (path / f).is_file()]
-        raise CheckpointError(f"{what} {name!r}: {path} is not a complete checkpoint (missing {missing}); "
-                              f"complete checkpoints in {ck}: {have or 'none'}")
-    return path
-
-
-def read_json(path: Path, what: str) -> dict[str, Any]:
-    """A run's JSON file, or a :class:`CheckpointError` naming it and what is wrong."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: missing ({what})") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{path}: not valid JSON ({what}): {exc}") from exc
-    if not isinstance(data, dict):
-        raise CheckpointError(f"{path}: expected a JSON object ({what}), got {type(data).__name__}")
-    return data
-
-
-def load_state(path: Path, device) -> dict[str, Any]:
-    """A checkpoint's ``state.pt`` (optimiser, schedule, generator), tensors only
-    (``weights_only=True``); errors name the file."""
-    try:
-        state = torch.load(path, map_location=device, weights_only=True)
-    except Exception as exc:
-        raise CheckpointError(f"{path}: cannot be read as a training state ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(state, dict) or "step" not in state:
-        raise CheckpointError(f"{path}: not a training state (no 'step')")
-    return state
-
-
-def latest_checkpoint(run: str | Path, files: tuple[str, ...] = _CHECKPOINT_FILES) -> Path | None:
-    """The checkpoint ``RUN/checkpoints/latest`` names; None for a run that has none yet.
-
-    A pointer that names no complete checkpoint of the run (dangling, garbage, or a path such as
-    ``../x``) raises :class:`CheckpointError` instead of restarting training from step 0: the
-    error lists the complete checkpoints; write one's name into the pointer to resume from it
-    (``echo step_0001000 > RUN/checkpoints/latest``). Checkpoints without a pointer are refused
-    the same way."""
-    ck = Path(run) / "checkpoints"
-    pointer = ck / "latest"
-    if not pointer.is_file():
-        have = complete_checkpoints(run, files)
-        if have:
-            raise CheckpointError(f"{pointer} is missing but {ck} holds checkpoints {have}; write the name of "
-                                  f"the one to resume from into it (echo {have[-1]} > {pointer})")
-        return None
-    try:
-        name = pointer.read_text(encoding="utf-8").strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"{pointer} cannot be read ({exc})") from exc
-    return checkpoint_dir(run, name, what=f"{pointer} names", files=files)
-
-
 def _save_checkpoint(run: Path, step: int, model, ema, opt, sched, gen) -> Path:
-    ck = run / "checkpoints"
-    ck.mkdir(parents=True, exist_ok=True)
-    name = f"step_{step:07d}"
-    tmp = ck / f".{name}.{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    _save_weights(model, tmp / "model.safetensors")
-    _save_weights(ema, tmp / "ema.safetensors")
-    torch.save({"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                "generator": gen.get_state()}, tmp / "state.pt")
-    final = ck / name
-    if final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    pointer_tmp = ck / f".latest.{uuid.uuid4().hex[:8]}"
-    pointer_tmp.write_text(name)
-    os.replace(pointer_tmp, ck / "latest")
-    return final
+    def write(d: Path) -> None:
+        save_weights(model, d / "model.safetensors")
+        save_weights(ema, d / "ema.safetensors")
+        torch.save({"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                    "generator": gen.get_state()}, d / "state.pt")
+
+    return save_checkpoint(run, step, write)
 
 
 def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoint: str | None = None):
@@ -420,7 +314,7 @@ def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoi
     if path is None:
         raise CheckpointError(f"{run} has no checkpoint yet")
     policy = make_policy(cfg.policy, spec, cfg.policy_cfg, normalizer)
-    _load_weights(policy, path / ("ema.safetensors" if ema else "model.safetensors"))
+    load_weights(policy, path / ("ema.safetensors" if ema else "model.safetensors"))
     step = int(path.name.split("_")[-1])
     return policy.to(_device(device)).eval(), {"train_cfg": cfg, "spec": spec, "normalizer": normalizer, "step": step}
 
@@ -489,7 +383,7 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
         src = latest_checkpoint(cfg.init_from)
         if src is None:
             raise CheckpointError(f"init_from {cfg.init_from} has no checkpoint")
-        _load_weights(policy, src / "ema.safetensors", strict=False)
+        load_weights(policy, src / "ema.safetensors", strict=False)
     ema = copy.deepcopy(policy).requires_grad_(False).eval()
     params = policy.trainable_parameters()
     if not params:
@@ -502,8 +396,8 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     resume_from = latest_checkpoint(run_dir) if (run_dir / CONFIG_FILE).exists() else None
     if resume_from is not None:
         _check_resume(run_dir, cfg)
-        _load_weights(policy, resume_from / "model.safetensors")
-        _load_weights(ema, resume_from / "ema.safetensors")
+        load_weights(policy, resume_from / "model.safetensors")
+        load_weights(ema, resume_from / "ema.safetensors")
         state = load_state(resume_from / "state.pt", device)
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])

@@ -18,10 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import shutil
 import time
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,20 +26,23 @@ from typing import Any
 from tacbench._deps import require
 from tacbench.data.features import FeatureSpec
 from tacbench.data.stats import Normalizer
+from tacbench.policies.checkpoint import (
+    CheckpointError,
+    load_state,
+    load_weights,
+    read_json,
+    save_checkpoint,
+    save_weights,
+)
+from tacbench.policies.checkpoint import latest_checkpoint as _latest_checkpoint
 from tacbench.policies.train import (
     _device,
-    _load_weights,
     _read_csv,
-    _save_weights,
     _write_csv,
     _write_plot,
-    CheckpointError,
     batch_indices,
-    load_state,
     lr_factor,
-    read_json,
 )
-from tacbench.policies.train import latest_checkpoint as _latest_checkpoint
 from tacbench.worldmodels.models import (
     MODELS,
     IDMConfig,
@@ -185,19 +185,11 @@ def latest_checkpoint(run: str | Path) -> Path | None:
 
 
 def _save(run: Path, step: int, model, opt, sched) -> None:
-    ck = run / "checkpoints"
-    ck.mkdir(parents=True, exist_ok=True)
-    name = f"step_{step:07d}"
-    tmp = ck / f".{name}.{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    _save_weights(model, tmp / "model.safetensors")
-    torch.save({"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict()}, tmp / "state.pt")
-    if (ck / name).exists():
-        shutil.rmtree(ck / name)
-    os.replace(tmp, ck / name)
-    ptr = ck / f".latest.{uuid.uuid4().hex[:8]}"
-    ptr.write_text(name)
-    os.replace(ptr, ck / "latest")
+    def write(d: Path) -> None:
+        save_weights(model, d / "model.safetensors")
+        torch.save({"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict()}, d / "state.pt")
+
+    save_checkpoint(run, step, write)
 
 
 
@@ -216,7 +208,7 @@ def load_model(run: str | Path, device: str = "cpu"):
     if path is None:
         raise CheckpointError(f"{run} has no checkpoint yet")
     model = build(cfg.model, cfg.model_cfg, spec)
-    _load_weights(model, path / "model.safetensors")
+    load_weights(model, path / "model.safetensors")
     return model.to(_device(device)).eval(), {
         "name": cfg.model, "cfg": cfg.model_cfg, "train_cfg": cfg, "spec": spec,
         "normalizer": Normalizer.from_dict(info["normalizer"]), "step": int(path.name.split("_")[-1]),
@@ -258,7 +250,7 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
         diff = sorted(k for k in set(old) | set(new) if k not in _RESUMABLE and old.get(k) != new.get(k))
         if diff:
             raise ValueError(f"{run_dir} holds a run with a different configuration ({', '.join(diff)})")
-        _load_weights(model, resume / "model.safetensors")
+        load_weights(model, resume / "model.safetensors")
         state = load_state(resume / "state.pt", device)
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
