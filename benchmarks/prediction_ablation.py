@@ -45,7 +45,7 @@ def features(ep: dict, touch: bool) -> np.ndarray:
 def windows(store: EpisodeStore, touch: bool) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = [], []
     for rec in store.episodes(success_only=True):
-        ep = store.read_episode(rec, verify=True)
+        ep = store.read_episode(rec)
         f, a = features(ep, touch), ep["action"]
         for t in range(len(a)):
             xs.append(f[t])

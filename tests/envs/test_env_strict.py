@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import tacbench
+from envutil import same_state
 
 
 @pytest.fixture(scope="module")
@@ -36,14 +37,6 @@ def test_only_real_numeric_actions(env, bad):
     env.step(np.zeros(7, np.int64))  # integers are real numbers
 
 
-def _same(a, b):
-    if isinstance(a, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        return np.array_equal(a, b)
-    return a == b
 
 
 @pytest.mark.parametrize("entry", ["rng", "task", "touch", "elapsed"])
@@ -60,10 +53,10 @@ def test_a_failed_set_state_leaves_the_env_as_it_was(env, entry):
     bad[entry] = {"garbage": object()} if entry != "elapsed" else "not a number"
     with pytest.raises(Exception):  # noqa: B017 - any rejection, as long as nothing changed
         env.set_state(bad)
-    assert _same(env.get_state(), current)
+    assert same_state(env.get_state(), current)
     with pytest.raises(ValueError, match="lacks entries"):
         env.set_state({"physics": good["physics"]})
-    assert _same(env.get_state(), current)
+    assert same_state(env.get_state(), current)
 
 
 def test_is_success_mirrors_success(env):

@@ -14,6 +14,7 @@ from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
 
 import tacbench  # noqa: E402
+from envutil import same_state  # noqa: E402
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
                 derandomize=True)
@@ -77,14 +78,6 @@ def test_any_make_option_builds_a_working_env_or_is_refused_by_name(field, value
         e.close()
 
 
-def _same(a, b) -> bool:
-    if isinstance(a, dict):
-        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
-    if isinstance(a, np.ndarray):
-        return np.array_equal(a, b)
-    return a == b
 
 
 _junk = st.one_of(st.none(), st.integers(-3, 3), st.floats(allow_nan=True), st.text(max_size=3),
@@ -103,7 +96,7 @@ def test_a_rejected_set_state_changes_nothing(env, entry, junk):
     try:
         env.set_state(bad)
     except Exception:  # noqa: BLE001 - any rejection is fine, provided nothing changed
-        assert _same(env.get_state(), current)
+        assert same_state(env.get_state(), current)
     else:
         env.set_state(current)  # accepted (a coercible value): put the episode back
     obs, *_ = env.step(np.zeros(7, np.float32))

@@ -139,7 +139,7 @@ class WindowDataset(torch.utils.data.Dataset):
         low = [k for k in [*keys, "action"] if kind_of(feats[k]["shape"], feats[k]["dtype"]) == "low_dim"]
         parts: dict[str, list[np.ndarray]] = {k: [] for k in low}
         for rec in recs:
-            ep = store.read_episode(rec, keys=low, verify=True)
+            ep = store.read_episode(rec, keys=low)
             for k in low:
                 parts[k].append(ep[k])
         for k in low:
@@ -152,7 +152,7 @@ class WindowDataset(torch.utils.data.Dataset):
                 self._data[k] = self._cached_resize(k, tuple(int(v) for v in cfg.resize[k]))
                 stats[k] = _stats.aggregate([{k: _stats.episode_stats(self._data[k])}])[k]
             elif cfg.in_memory:
-                self._data[k] = np.concatenate([store.read_episode(r, keys=[k], verify=True)[k] for r in recs])
+                self._data[k] = np.concatenate([store.read_episode(r, keys=[k])[k] for r in recs])
             else:
                 self._lazy[k] = [store.arrays(r)[k] for r in recs]
         self.stats = stats
@@ -202,7 +202,7 @@ class WindowDataset(torch.utils.data.Dataset):
                     return arr
             except (OSError, ValueError):
                 pass  # damaged cache: rebuild
-        arr = np.concatenate([resize_frames(self.store.read_episode(r, keys=[key], verify=True)[key], size)
+        arr = np.concatenate([resize_frames(self.store.read_episode(r, keys=[key])[key], size)
                               for r in self.records])
         cache_dir.mkdir(parents=True, exist_ok=True)
         tag = uuid.uuid4().hex[:8]

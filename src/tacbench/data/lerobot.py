@@ -190,7 +190,7 @@ def run(cfg: ExportConfig) -> dict[str, Any]:
     offset = 0
     try:
         for e, rec in enumerate(recs):
-            ep = store.read_episode(rec, verify=True)
+            ep = store.read_episode(rec)
             n = rec.length
             row: dict[str, Any] = {"episode_index": e, "tasks": [task], "length": n,
                                    "data/chunk_index": 0, "data/file_index": 0,

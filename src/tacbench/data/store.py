@@ -364,10 +364,8 @@ class EpisodeStore:
         not match its checksums (empty for a healthy store)."""
         bad = {}
         for rec in self.episodes():
-            if not rec.stored:
-                continue
             try:
-                self.read_episode(rec, verify=True)
+                self.read_episode(rec)
             except StoreError as err:
                 bad[rec.attempt] = str(err)
         return bad

@@ -160,9 +160,8 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     lr 1e-3, 6000 steps, and a denoiser that predicts the clean action chunk
     (``prediction="sample"``: with the noise as target, the same data and budget gave 0/20
     closed loop where x0 gave 16/20; benchmarks/RESULTS.md, "Why the policies failed").
-    Speed (one thread, 2-core AMD EPYC, other jobs beside it, benchmarks/RESULTS.md): the
-    transformer 3.7 training steps/s, early_fusion 1.9, cp 1.9, cma 1.6 (the 64-128-256 UNet
-    was half as fast)."""
+    Speed (the runs' train logs in benchmarks/RESULTS.md, one thread each, five runs sharing a
+    2-core AMD EPYC): transformer 3.3 training steps/s, early_fusion 2.2, cp 2.0, cma 1.9."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10,
                                                             prediction="sample"),
