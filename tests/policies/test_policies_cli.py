@@ -31,6 +31,16 @@ def test_prediction_default_per_preset_and_override():
     assert cfg.policy_cfg.prediction == "epsilon"
 
 
+def test_cpu_preset_steps_per_architecture():
+    """The cpu preset's budget: 6000 steps for the transformer, 3000 for the slower UNet and
+    mixture-of-transformer architectures; --steps still overrides."""
+    steps = {p: config_from_args(_parse("--policy", p, "--data", "d", "--out", "o", "--preset", "cpu")).steps
+             for p in ("transformer", "early_fusion", "cp", "cma")}
+    assert steps == {"transformer": 6000, "early_fusion": 3000, "cp": 3000, "cma": 3000}
+    cfg = config_from_args(_parse("--policy", "cma", "--data", "d", "--out", "o", "--preset", "cpu", "--steps", "50"))
+    assert cfg.steps == 50
+
+
 def test_train_command_runs(tiny_store, tmp_path, capsys):
     args = _parse("--policy", "early_fusion", "--data", str(tiny_store), "--out", str(tmp_path / "run"),
                   "--steps", "2", "--batch-size", "4", "--camera-size", "8x8", "--tactile-size", "8x8",

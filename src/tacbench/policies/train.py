@@ -151,21 +151,29 @@ def paper(policy: str = "early_fusion", data: str = "", out: str = "", **overrid
     return dataclasses.replace(cfg, **overrides)
 
 
+CPU_STEPS = {"transformer": 6000}  # the cpu preset's steps where not 3000 (see cpu())
+
+
 def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides) -> TrainConfig:
     """The CPU recipe (benchmarks/RESULTS.md, "CPU recipe"): for stores collected with the
     visible state and touch and without the camera (``--env-option obs_state=True --env-option
     observe_rgb=False --action-noise 0.1``), so the policy conditions on state + proprio + touch
     and the touch ablation (``--modalities proprio``) isolates touch exactly. Small encoders
     (d=64, 16-channel pressure-map encoder), a 32-64-128 UNet (2-layer transformers), batch 64,
-    lr 1e-3, 6000 steps, and a denoiser that predicts the clean action chunk
-    (``prediction="sample"``: with the noise as target, the same data and budget gave 0/20
-    closed loop where x0 gave 16/20; benchmarks/RESULTS.md, "Why the policies failed").
-    Speed (the runs' train logs in benchmarks/RESULTS.md, one thread each, five runs sharing a
-    2-core AMD EPYC): transformer 3.3 training steps/s, early_fusion 2.2, cp 2.0, cma 1.9."""
+    lr 1e-3, and a denoiser that predicts the clean action chunk (``prediction="sample"``: with
+    the noise as target, the same data and budget gave 0/20 closed loop where x0 gave 16/20;
+    benchmarks/RESULTS.md, "Why the policies failed").
+
+    Steps per architecture keep one run within 30 minutes on a 2-core CPU with two runs side by
+    side: 6000 for ``transformer`` (3.3 training steps/s), 3000 for the UNet and
+    mixture-of-transformer architectures (early_fusion 2.2, cp 2.0, cma 1.9 steps/s; the runs'
+    train logs, one thread each, on a shared 2-core AMD EPYC). Measured on stack_cube
+    (benchmarks/RESULTS.md): at 3000 steps early_fusion 58%, cp 53%, cma 45%, transformer 28%;
+    the transformer reaches 62% at 6000."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10,
                                                             prediction="sample"),
-                      data=data, out=out, preset="cpu", steps=6000, batch_size=64, lr=1e-3, warmup_steps=200,
+                      data=data, out=out, preset="cpu", steps=CPU_STEPS.get(policy, 3000), batch_size=64, lr=1e-3, warmup_steps=200,
                       ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32), checkpoint_every=1000,
                       n_action_steps=8)
     return dataclasses.replace(cfg, **overrides)
