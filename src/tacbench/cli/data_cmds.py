@@ -65,10 +65,8 @@ def _cmd_repair(args: argparse.Namespace) -> int:
 
 def _cmd_video(args: argparse.Namespace) -> int:
     from tacbench.data.video import VideoConfig, run
-    from tacbench.evaluation.video import compose_frame, write_video  # above data/: passed in
 
-    result = run(VideoConfig(path=args.dir, episode=args.episode, out=args.out, fps=args.fps),
-                 compose=compose_frame, write=write_video)
+    result = run(VideoConfig(path=args.dir, episode=args.episode, out=args.out, fps=args.fps))
     print(json.dumps(result, indent=2))
     return 0
 

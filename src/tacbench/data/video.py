@@ -1,12 +1,8 @@
-"""`tacbench dataset video`: replay one stored episode as a video (camera + tactile panels).
-
-Frame composition and encoding live in ``tacbench.evaluation.video``, a layer above this one;
-the command line passes them in (``compose``, ``write``), so this module stays below it.
-"""
+"""`tacbench dataset video`: replay one stored episode as a video (camera + tactile panels,
+composed and written by :mod:`tacbench.video`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -14,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from tacbench.data.store import EpisodeStore
+from tacbench.video import compose_frame, write_video
 
 
 @dataclass(frozen=True)
@@ -47,10 +44,9 @@ def episode_observations(cfg: VideoConfig) -> tuple[list[dict[str, np.ndarray]],
                     "fps": store.fps}
 
 
-def run(cfg: VideoConfig, compose: Callable[[dict[str, np.ndarray]], np.ndarray],
-        write: Callable[[list[np.ndarray], str | Path, float], Path]) -> dict[str, Any]:
-    """Write the video of episode ``cfg.episode`` with the given frame composer and writer."""
+def run(cfg: VideoConfig) -> dict[str, Any]:
+    """Write the video of episode ``cfg.episode``."""
     obs, rec = episode_observations(cfg)
     out = cfg.out or f"{Path(cfg.path).resolve().name}_episode_{cfg.episode:04d}.mp4"
-    path = write([compose(o) for o in obs], out, cfg.fps or rec["fps"])
+    path = write_video([compose_frame(o) for o in obs], out, cfg.fps or rec["fps"])
     return {**rec, "episode": cfg.episode, "video": str(path), "frames": len(obs)}
