@@ -10,7 +10,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("zarr")
 pytest.importorskip("safetensors")
 
-from tacbench.worldmodels import protocol as P
+from tacbench.worldmodels import clrs, reachability, rollout
 
 
 @pytest.fixture(autouse=True)
@@ -63,11 +63,11 @@ def test_clrs_with_oracle_goals_clearly_beats_random_goals(tmp_path):
     env, goal_env = make(task, sensor="none", camera_size=size), make(task, sensor="none", camera_size=size)
     pool = []
     for seed in (10_000, 10_001, 10_002):  # neither collection nor evaluation seeds
-        pool += P.expert_rollout(goal_env, seed)[0]
+        pool += rollout.expert_rollout(goal_env, seed)[0]
     jobs = [(0, e) for e in range(8)]
     steps = env.unwrapped.max_episode_steps
-    oracle = P.clrs_episodes(env, P.ExpertGoals(goal_env, k), idm, info, jobs, steps)
-    random = P.clrs_episodes(env, P.RandomGoals(pool), idm, info, jobs, steps)
+    oracle = clrs.clrs_episodes(env, clrs.ExpertGoals(goal_env, k), idm, info, jobs, steps)
+    random = clrs.clrs_episodes(env, clrs.RandomGoals(pool), idm, info, jobs, steps)
     s_oracle, s_random = _rates(oracle), _rates(random)
     print(f"CLRS {task}: oracle goals {s_oracle:.3f}, random goals {s_random:.3f}")
     assert s_oracle >= 0.75, oracle
@@ -150,9 +150,10 @@ def test_reachability_with_the_simulator_as_world_model_is_positive():
     predictor_twin = make(task, sensor="none", observe_rgb=False, **opts)
     horizon, m = 10, 4
     runner = SlippingExpert(env, proposal_twin, horizon, p_slip=0.05, seed=0)
-    episodes = P.reachability_episodes(env, goal_env, runner, P.SimulatorPredictor(twin=predictor_twin),
-                                       [(0, e) for e in range(6)], m, horizon, env.unwrapped.max_episode_steps)
-    stats = P.gain_stats(episodes, seeds=1)
+    predict = reachability.SimulatorPredictor(twin=predictor_twin)
+    episodes = reachability.reachability_episodes(env, goal_env, runner, predict, [(0, e) for e in range(6)], m, horizon,
+                                                  env.unwrapped.max_episode_steps)
+    stats = reachability.gain_stats(episodes, seeds=1)
     print(f"reachability {task}: S_base {stats['s_base']['mean']:.3f}, S_opt {stats['s_opt']['mean']:.3f}, "
           f"R {stats['reachability_gain']:+.3f}")
     assert stats["skipped_no_goal"] == 0
@@ -174,9 +175,9 @@ def test_simulator_predictor_on_a_twin_env_gives_the_same_frames():
     rng = np.random.default_rng(0)
     candidates = rng.uniform(-1, 1, size=(3, 4, 7)).astype(np.float32)
     before = env.unwrapped.get_state()
-    direct = P.SimulatorPredictor()(env, obs, candidates)
+    direct = reachability.SimulatorPredictor()(env, obs, candidates)
     twin = make(task, sensor="none", observe_rgb=False, **opts)
-    on_twin = P.SimulatorPredictor(twin=twin)(env, obs, candidates)
+    on_twin = reachability.SimulatorPredictor(twin=twin)(env, obs, candidates)
     assert on_twin.shape == direct.shape == (3, 32, 32, 3)
     np.testing.assert_array_equal(on_twin, direct)
     assert not np.array_equal(direct[0], direct[1])  # the candidates lead to different frames
@@ -184,5 +185,5 @@ def test_simulator_predictor_on_a_twin_env_gives_the_same_frames():
     np.testing.assert_array_equal(after["physics"], before["physics"])
     assert after["task"] == before["task"] and after["elapsed"] == before["elapsed"]
     with pytest.raises(ValueError, match="camera size"):
-        P.SimulatorPredictor(twin=make(task, sensor="none", observe_rgb=False, camera_size=(16, 16)))(
+        reachability.SimulatorPredictor(twin=make(task, sensor="none", observe_rgb=False, camera_size=(16, 16)))(
             env, obs, candidates)

@@ -179,7 +179,7 @@ def test_protocol_writes_every_metric(trained):
 def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
     """The planner executes the first action of the candidate whose predicted final frame is
     nearest the goal image (here a predictor that returns known frames)."""
-    from tacbench.worldmodels.protocol import planned_episode
+    from tacbench.worldmodels.reachability import planned_episode
 
     class Runner:
         def __init__(self):
@@ -252,7 +252,8 @@ def test_idm_takes_the_current_touch_when_the_goal_has_none(trained):
     """A visual_only world model imagines camera frames only: the IDM then reads the current
     tactile frames as the goal's."""
     import tacbench
-    from tacbench.worldmodels.protocol import frames_from_obs, idm_action
+    from tacbench.worldmodels.clrs import idm_action
+    from tacbench.worldmodels.rollout import frames_from_obs
 
     idm, info = load_model(trained[1])
     env = tacbench.make("peg_insertion", sensor="flexitac", camera_size=(32, 32))

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from tacbench.evaluation.policy_eval import PROTOCOL
+from tacbench.worldmodels.protocol import PROTOCOL as WM_PROTOCOL
 
-WM_PROTOCOL = "tacbench-wm-v1"  # tacbench.worldmodels.protocol.PROTOCOL (not imported: needs torch)
 _KNOWN = (PROTOCOL, WM_PROTOCOL)
 WM_ORDER = ("visual_only", "vt_concat", "vt_crossattn")
 
