@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
 from tacbench.data import CollectConfig, collect
 from tacbench.data.store import EpisodeStore
 
-# The store needs zarr v3 (the `data` extra): without it these tests are not collected.
-if importlib.util.find_spec("zarr") is None:
-    collect_ignore_glob = ["test_*.py"]
+# The store needs zarr v3 (the `data` extra): without it each test module skips itself
+# (pytest.importorskip at its top), so the skips show in the summary.
 
 # Physics only (no camera): an expert episode takes about 0.1 s.
 NO_RGB = (("observe_rgb", False),)

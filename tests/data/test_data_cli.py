@@ -12,6 +12,8 @@ import pytest
 from tacbench.cli.data_cmds import add_parsers
 from tacbench.data import EpisodeStore
 
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
+
 
 def cli(argv):
     parser = argparse.ArgumentParser(prog="tacbench")

@@ -16,6 +16,8 @@ from conftest import NO_RGB
 
 from tacbench.data import CollectConfig, EpisodeStore, StoreError, collect
 
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
+
 HERE = Path(__file__).parent
 
 

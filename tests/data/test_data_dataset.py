@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_store
 
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
 torch = pytest.importorskip("torch")
 
 from tacbench.data import StoreError  # noqa: E402

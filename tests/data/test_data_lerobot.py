@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_store
 
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 pd = pytest.importorskip("pandas")

@@ -11,6 +11,7 @@ from conftest import NO_RGB
 
 # Ray reads this at import: with it, every Ray port listens on 127.0.0.1 only.
 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
 ray = pytest.importorskip("ray")
 
 from tacbench.data import CollectConfig, collect  # noqa: E402

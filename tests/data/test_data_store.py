@@ -13,6 +13,8 @@ import tacbench
 from tacbench.data import EpisodeStore, StoreError, derive_seed, run_expert_episode
 from tacbench.data.stats import aggregate, episode_stats
 
+pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
+
 
 def test_collected_round_trip_is_bit_exact_for_every_key(rgb_store):
     """Replaying each stored seed in this process gives exactly the stored frames."""

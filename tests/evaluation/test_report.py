@@ -126,6 +126,7 @@ def test_cells_show_the_95_percent_interval_when_results_have_one(tmp_path):
 
 
 def test_ablation_labels_name_only_modalities_the_data_had():
+    pytest.importorskip("torch")  # the policy configs live beside their torch modules
     import dataclasses
 
     from tacbench.evaluation.policy_eval import _variant_label

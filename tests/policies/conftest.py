@@ -7,8 +7,19 @@ import importlib.util
 import numpy as np
 import pytest
 
-if importlib.util.find_spec("torch") is None:
-    collect_ignore_glob = ["test_*.py"]
+HAVE_TORCH = importlib.util.find_spec("torch") is not None
+
+
+class _NeedsTorch(pytest.Module):
+    def collect(self):
+        pytest.skip(f"{self.path.name} needs torch: pip install 'tacbench[train]'")
+
+
+def pytest_pycollect_makemodule(module_path, parent):
+    """Without torch every test module here is reported as skipped (not silently left out)."""
+    if not HAVE_TORCH:
+        return _NeedsTorch.from_parent(parent, path=module_path)
+    return None
 
 
 @pytest.fixture(autouse=True)
@@ -97,4 +108,5 @@ def write_store(root, n_episodes: int = 3, length: int = 24, seed: int = 0):
 
 @pytest.fixture(scope="session")
 def tiny_store(tmp_path_factory):
+    pytest.importorskip("zarr")  # the episode store (the `data` extra)
     return write_store(tmp_path_factory.mktemp("policy_store") / "ds")
