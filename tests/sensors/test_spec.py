@@ -75,4 +75,11 @@ def test_spec_is_frozen_and_hashable():
     s = get_sensor("gelsight_r15")
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.noise_std = 0.0
-    assert isinstance(hash(s), int) and isinstance(s, SensorSpec)
+    # hashable by value: an equal copy is the same dict key (the renderers' caches rely on it)
+    copy = dataclasses.replace(s)
+    assert copy is not s and hash(copy) == hash(s) and {s: "model"}[copy] == "model"
+    assert dataclasses.replace(s, noise_std=s.noise_std + 1.0) not in {s: "model"}
+    from tacbench.sensors.optical import optical_model
+
+    assert optical_model(copy) is optical_model(s)
+    assert isinstance(s, SensorSpec)
