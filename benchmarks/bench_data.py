@@ -8,7 +8,8 @@
    the episodes).
 2. Loader samples/s of the training dataset on the smoke preset (RGB 32x32, two 24x32 tactile
    images, proprio, To=2, Ta=16, batch 64, DataLoader in the main process) vs what a training
-   step consumes (DESIGN.md: 0.17 s per batch-64 step on this CPU, i.e. about 376 samples/s).
+   step consumes (0.17 s per batch-64 step on this CPU, i.e. about 376 samples/s: the smoke
+   `transformer` in benchmarks/RESULTS.md, Policies).
    The store for this is synthetic but real-sized (224x224 camera, two 240x320 optical tactile
    images per frame) because the tactile sensors are not registered yet.
 3. Bytes per frame on disk for every registered sensor (from the stores of part 1 / a short
@@ -37,7 +38,7 @@ from tacbench.data import CollectConfig, EpisodeStore, collect  # noqa: E402
 from tacbench.data.info import InfoConfig  # noqa: E402
 from tacbench.data.info import run as info  # noqa: E402
 
-TRAIN_STEP_S = 0.17  # DESIGN.md, smoke preset, batch 64, 2-core CPU
+TRAIN_STEP_S = 0.17  # smoke preset, batch 64, 2-core CPU (benchmarks/RESULTS.md, Policies: 5.74 steps/s)
 BATCH = 64
 
 

@@ -2,9 +2,9 @@
 
 A :class:`SensorSpec` is a frozen description of one sensor model: the geometry of its pad, the
 resolution at which contact depth is sampled, what the sensor outputs, and the parameters of
-its optical or pressure model. Numbers come from the "Sensor facts" table in DESIGN.md (TacSL /
-Isaac Lab configs, the GelSight FAQ, 3D-ViTac); values the table does not give (gel thickness,
-smoothing widths, noise) are stated approximations.
+its optical or pressure model. Numbers come from TacSL / Isaac Lab configs, the GelSight FAQ and
+3D-ViTac; values they do not give (gel thickness, smoothing widths, noise) are stated
+approximations.
 
 Variants are made with :func:`dataclasses.replace`, for example a FlexiTac with 32x32 taxels::
 
@@ -231,7 +231,7 @@ register_sensor(SensorSpec(
     gel_sigma_mm=0.35, max_depth_mm=2.0, calibration="builtin", noise_std=2.0, gel_solref=(0.01, 1.0),
 ))
 # FlexiTac (3D-ViTac): 16 x 16 taxels at about 2 mm pitch on a thin flexible film;
-# k = 5000 N/m and Fmax = 10 N (DESIGN.md, from the public FlexiTac simulator), applied per taxel.
+# k = 5000 N/m and Fmax = 10 N (from the public FlexiTac simulator), applied per taxel.
 register_sensor(SensorSpec(
     name="flexitac", kind="pressure",
     pad_size_mm=(32.0, 32.0), pad_margin_mm=(0.5, 0.5),
