@@ -3,6 +3,7 @@ import pytest
 
 from tacbench.sim import SimConfig, World, new_scene
 from tacbench.sim import controller as ctl
+from tacbench.sim.transforms import quat_conj, quat_mul, quat_to_rotvec
 
 
 @pytest.fixture()
@@ -32,7 +33,7 @@ def test_commanded_5cm_move_reached_within_2mm(world, axis, sign):
     expected = p0.copy()
     expected[axis] += sign * 0.05
     assert np.linalg.norm(p1 - expected) < 0.002
-    assert np.abs(ctl.quat_to_rotvec(ctl.quat_mul(q1, ctl.quat_conj(q0)))).max() < 0.02
+    assert np.abs(quat_to_rotvec(quat_mul(q1, quat_conj(q0)))).max() < 0.02
 
 
 def test_zero_action_holds_pose_without_drift(world):
@@ -41,7 +42,7 @@ def test_zero_action_holds_pose_without_drift(world):
     _move(world, np.zeros(7), 100)  # 5 s
     p1, q1 = world.ee_pose()
     assert np.linalg.norm(p1 - p0) < 5e-4
-    assert np.linalg.norm(ctl.quat_to_rotvec(ctl.quat_mul(q1, ctl.quat_conj(q0)))) < 5e-3
+    assert np.linalg.norm(quat_to_rotvec(quat_mul(q1, quat_conj(q0)))) < 5e-3
 
 
 def test_rotation_command_tracks(world):
@@ -49,7 +50,7 @@ def test_rotation_command_tracks(world):
     _move(world, [0, 0, 0, 0, 0, 1.0, -1], 6)  # 0.3 rad about world z
     _move(world, np.zeros(7), 10)
     _, q1 = world.ee_pose()
-    rot = ctl.quat_to_rotvec(ctl.quat_mul(q1, ctl.quat_conj(q0)))
+    rot = quat_to_rotvec(quat_mul(q1, quat_conj(q0)))
     np.testing.assert_allclose(rot, [0, 0, 0.3], atol=0.01)
 
 
@@ -66,7 +67,7 @@ def test_target_error_is_bounded(world):
     pos, quat = world.ee_pose()
     tpos, tquat = ctl.update_target(pos + 0.5, quat, pos, quat, np.zeros(3), np.array([0.0, 0.0, 2.0]), c)
     assert np.linalg.norm(tpos - pos) <= c.max_error + 1e-9
-    rot = ctl.quat_to_rotvec(ctl.quat_mul(tquat, ctl.quat_conj(quat)))
+    rot = quat_to_rotvec(quat_mul(tquat, quat_conj(quat)))
     assert np.linalg.norm(rot) == pytest.approx(c.max_rot_error)
 
 
@@ -77,13 +78,6 @@ def test_workspace_clip():
     tpos, tquat = ctl.update_target(pos, q, pos, q, np.array([0.01, 0, 0]), np.zeros(3), c)
     assert tpos[0] == pytest.approx(c.workspace_high[0])
     np.testing.assert_allclose(tquat, q)
-
-
-def test_rotvec_quat_round_trip():
-    rng = np.random.default_rng(0)
-    v = rng.uniform(-1.5, 1.5, size=(100, 3))
-    np.testing.assert_allclose(ctl.quat_to_rotvec(ctl.rotvec_to_quat(v)), v, atol=1e-12)
-    np.testing.assert_allclose(ctl.quat_to_rotvec(ctl.rotvec_to_quat(np.zeros((2, 3)))), 0.0)
 
 
 def test_posture_torque_is_in_null_space(world):

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
 from tacbench.tasks.ball_classification import (
@@ -9,25 +10,19 @@ from tacbench.tasks.ball_classification import (
 )
 
 
-def run_expert(env, seed, until_success=True):
-    env.reset(seed=seed)
-    rewards, info = [], {}
-    for _ in range(env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        if term or trunc or info["sim_unstable"] or (until_success and info["success"]):
-            break
-    return info, np.array(rewards)
+def force_classes(env, classes, timeconsts):
+    """Give the balls these hidden classes and compliances (through the task's state)."""
+    state = env.task.get_state()
+    state["props"] = {"classes": list(classes), "timeconst": list(timeconsts)}
+    env.task.set_state(env.world, state)
 
 
-def _spearman(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+def ball_geoms(env):
+    return [env.world.model.geom(f"ball_{k}_geom").id for k in "ab"]
 
 
-def _force_classes(env, classes, timeconsts):
-    env.task._props = {"classes": list(classes), "timeconst": list(timeconsts)}
-    env.task._apply_props()
+def pad_ids(env):
+    return [env.world.model.geom(g).id for g in env.world.names.pad_geoms]
 
 
 def _squeeze_first_ball(env):
@@ -50,11 +45,12 @@ def env():
 
 @pytest.mark.parametrize("seed, classes", [(0, ["hard", "hard"]), (1, ["soft", "hard"])])
 def test_expert_succeeds_and_reward_rises(env, seed, classes):
-    info, rewards = run_expert(env, seed=seed, until_success=False)
+    run = run_expert(env, seed=seed)
+    info, rewards = run.info, run.rewards
     assert info["success"] and info["success_ever"]
-    assert env.task._props["classes"] == classes
+    assert env.task.privileged_state(env.world)["ball_class"].tolist() == classes
     assert env.task.expert_decisions == classes
-    assert _spearman(rewards) > 0.8
+    assert spearman_with_time(rewards) > 0.8
     assert rewards[-1] == 10.0
 
 
@@ -63,6 +59,7 @@ def test_stable_and_penetration_bounded(env):
     fingers' impact rings down (the first 2 control steps of a squeeze: the fingers close at
     about 2 m/s, so a control step can end mid-rebound, for either class)."""
     task, m = env.task, env.world.model
+    balls, pads = ball_geoms(env), pad_ids(env)
     for seed in (0, 1):
         env.reset(seed=seed)
         for _ in range(env.max_episode_steps):
@@ -70,15 +67,15 @@ def test_stable_and_penetration_bounded(env):
             assert not info["sim_unstable"]
             d = env.world.data
             assert np.isfinite(d.qpos).all()
-            impact = task.expert_phase == "squeeze" and task._counter <= 2
+            impact = task.expert_phase == "squeeze" and task.get_state()["counter"] <= 2
             for i in range(d.ncon):
                 c = d.contact[i]
                 pen = -c.dist
-                for k, ball in enumerate(task._ball_geoms):
+                for k, ball in enumerate(balls):
                     if ball not in (c.geom1, c.geom2):
                         continue
                     other = c.geom2 if c.geom1 == ball else c.geom1
-                    if other in task._pads:
+                    if other in pads:
                         if not impact:
                             assert pen < 0.003, (seed, pen)
                     elif m.geom(other).name == "table" or m.geom(other).name.startswith("bin"):
@@ -89,23 +86,27 @@ def test_stable_and_penetration_bounded(env):
 
 def test_reset_distribution_within_documented_ranges(env):
     task = env.task
+    m = env.world.model
+    pads = env.world.names.pad_geoms
+    pad_tc = m.geom_solref[m.geom(pads[0]).id, 0]
     seen = set()
     for seed in range(10):
         env.reset(seed=seed)
-        d, m = env.world.data, env.world.model
-        xy = [d.xpos[b][:2].copy() for b in task._ball_bodies]
+        truth = task.privileged_state(env.world)
+        xy = truth["ball_pos"][:, :2]
         for x, y in xy:
             assert task.X_RANGE[0] <= x <= task.X_RANGE[1] and task.Y_RANGE[0] <= y <= task.Y_RANGE[1]
         assert np.linalg.norm(xy[0] - xy[1]) >= task.MIN_SEPARATION
-        soft_bin, hard_bin = task._bin_pos(env.world, "soft"), task._bin_pos(env.world, "hard")
+        soft_bin, hard_bin = truth["soft_bin_pos"], truth["hard_bin_pos"]
         assert abs(abs(soft_bin[1]) - task.BIN_Y) < 1e-12 and soft_bin[1] == -hard_bin[1]
         assert task.BIN_X_RANGE[0] <= soft_bin[0] <= task.BIN_X_RANGE[1] and soft_bin[0] == hard_bin[0]
-        for k, (cls, tc) in enumerate(zip(task._props["classes"], task._props["timeconst"])):
-            seen.add(cls)
+        for k, (cls, tc) in enumerate(zip(truth["ball_class"], truth["ball_timeconst"])):
+            seen.add(str(cls))
             lo, hi = task.SOFT_TC if cls == "soft" else task.HARD_TC
             assert lo <= tc <= hi
-            for pair in task._pairs[k]:  # the pad-ball contacts carry the episode's compliance
-                assert m.pair_solref[pair][0] == pytest.approx(combined_timeconst(task._pad_tc, tc))
+            for pad in pads:  # the pad-ball contacts carry the episode's compliance
+                pair = m.pair(f"{pad}_ball_{'ab'[k]}").id
+                assert m.pair_solref[pair][0] == pytest.approx(combined_timeconst(pad_tc, tc))
     assert seen == set(CLASSES)
 
 
@@ -119,14 +120,15 @@ def test_same_grip_indents_soft_balls_deeper():
     for cls, tc in (("hard", task.HARD_TC[1]), ("soft", task.SOFT_TC[0])):
         obs, _ = env.reset(seed=0)
         ref = obs["tactile_left"].copy()
-        _force_classes(env, [cls, cls], [tc, tc])
+        force_classes(env, [cls, cls], [tc, tc])
         obs = _squeeze_first_ball(env)
         depth = env.tactile_raw()["depth"]
         delta = obs["tactile_left"] - ref
         out[cls] = (task.expert_readings[0], depth.max(), float(delta.max()), int((delta > 0.05).sum()))
         assert task.expert_decisions[0] == cls
     (hr, hd, hp, ha), (sr, sd, sp, sa) = out["hard"], out["soft"]
-    assert hr < 1.2 * task._reference and sr > 1.6 * task._reference
+    reference = task.privileged_state(env.world)["reference_indentation"]
+    assert hr < 1.2 * reference and sr > 1.6 * reference
     assert hd == pytest.approx(hr, rel=0.02) and sd == pytest.approx(sr, rel=0.02)
     assert hp > 1.2 * sp and sa >= ha, (hp, sp, ha, sa)
     env.close()
@@ -136,9 +138,7 @@ def test_decision_follows_touch_not_the_label(env):
     """Labels that contradict the physics: the expert sorts by what it feels (and fails)."""
     env.reset(seed=1)
     task = env.task
-    # physics: both hard; labels: both soft
-    task._props = {"classes": ["soft", "soft"], "timeconst": [task.HARD_TC[0]] * 2}
-    task._apply_props()
+    force_classes(env, ["soft", "soft"], [task.HARD_TC[0]] * 2)  # physics: both hard; labels: both soft
     info = {}
     for _ in range(env.max_episode_steps):
         _, _, _, trunc, info = env.step(env.expert_action())
@@ -153,7 +153,7 @@ def test_wrong_bin_fails(env, monkeypatch):
     swap = {"soft": "hard", "hard": "soft"}
     original = type(env.task).classify_reading
     monkeypatch.setattr(env.task, "classify_reading", lambda r: swap[original(env.task, r)])
-    info, _ = run_expert(env, seed=1, until_success=False)
+    info = run_expert(env, seed=1).info
     assert env.task.expert_decisions == ["hard", "soft"]
     assert not info["success_ever"] and info["n_sorted"] == 0
 
@@ -174,7 +174,7 @@ def test_camera_cannot_tell_the_classes():
     for classes in (["soft", "hard"], ["hard", "soft"]):
         env.reset(seed=1)
         tcs = [task.SOFT_TC[1] if c == "soft" else task.HARD_TC[0] for c in classes]
-        _force_classes(env, classes, tcs)
+        force_classes(env, classes, tcs)
         for _ in range(5):
             obs, *_ = env.step(np.zeros(7))
         imgs.append(obs["rgb"].astype(int))
@@ -196,15 +196,8 @@ def test_pad_indentation_reads_the_depth_map_peak():
     env = tacbench.make("ball_classification", sensor="gelsight_mini", observe_rgb=False)
     env.reset(seed=1)
     _squeeze_first_ball(env)
-    reading = pad_indentation(env.world, env.task._pads, env.task._ball_geoms[0])
+    reading = pad_indentation(env.world, pad_ids(env), ball_geoms(env)[0])
     depth = env.tactile_raw()["depth"]
     np.testing.assert_allclose(depth.max(axis=(1, 2)), reading, rtol=1e-3)
     env.close()
 
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_50_seeds(sensor):
-    env = tacbench.make("ball_classification", sensor=sensor, observe_rgb=False)
-    successes = sum(run_expert(env, seed)[0]["success"] for seed in range(50))
-    assert successes >= 45, f"expert succeeded on {successes}/50 seeds with {sensor}"

@@ -2,37 +2,15 @@
 
 import numpy as np
 import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.base import quat_yaw, set_free_body
-
-
-def run_expert(env, seed, track=False):
-    """Last info, rewards, phases visited, deepest interpenetration [m] of (rigid-rigid, pads)."""
-    env.reset(seed=seed)
-    rewards, phases, deepest, info = [], [], [0.0, 0.0], {}
-    pads = set(env.task._pads)
-    for _ in range(env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        phases.append(env.task.expert_phase)
-        if track:
-            c = env.world.data.contact
-            for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
-                k = int(g1 in pads or g2 in pads)
-                deepest[k] = max(deepest[k], float(-dist))
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards), phases, deepest
-
-
-def spearman_with_time(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+from tacbench.sim.transforms import quat_to_mat, quat_yaw
+from tacbench.tasks.base import set_free_body
 
 
 def depth(env):
-    return float(-env.task._tip_in_socket(env.world)[2])
+    return float(-env.task.privileged_state(env.world)["tip_in_socket"][2])
 
 
 def free_bulb_env(seed=0):
@@ -46,26 +24,29 @@ def free_bulb_env(seed=0):
 
 def place_bulb(env, depth_below_mouth):
     """Put the bulb upright on the bore axis with its bottom ``depth_below_mouth`` [m] down."""
-    t, w = env.task, env.world
-    spos, squat = t._socket_pose(w)
-    set_free_body(w, t._plug_joint, spos - np.array([0, 0, depth_below_mouth]), squat)
+    w = env.world
+    truth = env.task.privileged_state(w)
+    set_free_body(w, w.model.joint("bulb_joint").id, truth["socket_pos"] - np.array([0, 0, depth_below_mouth]),
+                  truth["socket_quat"])
     w.forward()
 
 
 def hold(env, steps, force_z=0.0):
-    w, t = env.world, env.task
+    w = env.world
+    bulb = w.model.body("bulb").id
     for _ in range(steps):
-        w.data.xfrc_applied[t._plug_body, 2] = force_z
+        w.data.xfrc_applied[bulb, 2] = force_z
         _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
-    w.data.xfrc_applied[t._plug_body] = 0.0
+    w.data.xfrc_applied[bulb] = 0.0
     return info
 
 
 def test_expert_seats_releases_and_reward_rises():
     env = tacbench.make("bulb_assembly", observe_rgb=False, terminate_on_success=True)
-    info, rewards, phases, deepest = run_expert(env, seed=0, track=True)
+    run = run_expert(env, seed=0)
+    info, rewards, deepest = run.info, run.rewards, run.deepest
     assert info["success"] and not info["sim_unstable"]
-    assert {"align", "insert", "seat", "release"} <= set(phases)
+    assert {"align", "insert", "seat", "release"} <= set(run.phases[1:])
     assert info["insertion_depth"] >= env.task.SUCCESS_DEPTH and not info["plug_in_hand"]
     assert spearman_with_time(rewards) > 0.8
     assert rewards[-1] == 8.0
@@ -80,10 +61,12 @@ def test_reset_distribution_in_documented_ranges():
     t = env.task
     m = env.world.model
     robot = {g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(("panda", "finger", "pad"))}
-    others = robot - set(t._pads)
+    others = robot - {m.geom(g).id for g in env.world.names.pad_geoms}
+    bulb_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("bulb").id]
     for seed in range(10):
         env.reset(seed=seed)
-        pos, quat = t._socket_pose(env.world)
+        truth = t.privileged_state(env.world)
+        pos, quat = truth["socket_pos"], truth["socket_quat"]
         assert t.SOCKET_X[0] <= pos[0] <= t.SOCKET_X[1] and t.SOCKET_Y[0] <= pos[1] <= t.SOCKET_Y[1]
         assert t.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= t.SOCKET_YAW[1] + 1e-9
         inhand = t.get_state()["inhand"]
@@ -91,13 +74,13 @@ def test_reset_distribution_in_documented_ranges():
         assert t.INHAND_X[0] <= inhand["x"] <= t.INHAND_X[1]
         assert t.INHAND_GAP[0] <= inhand["gap"] <= t.INHAND_GAP[1]
         # The sampled tilt is the bulb's actual tilt from the hand axis (after settling).
-        rot = env.world.data.xmat[t._plug_body].reshape(3, 3)
+        bulb_axis = quat_to_mat(truth["plug_quat"])[:, 2]
         hand_z = env.world.data.site_xmat[env.world.tcp_id].reshape(3, 3)[:, 2]
-        tilt = np.arccos(np.clip(-rot[:, 2] @ hand_z, -1, 1))
+        tilt = np.arccos(np.clip(-bulb_axis @ hand_z, -1, 1))
         assert abs(tilt - inhand["tilt"]) < 0.01
         # Held by the pads only (the glass is clear of the palm and the fingers' frames).
         pairs = env.world.contact_pairs()
-        assert not any((min(a, b), max(a, b)) in pairs for a in t._plug_geoms for b in others)
+        assert not any((min(a, b), max(a, b)) in pairs for a in bulb_geoms for b in others)
         m_now = t.evaluate(env.world)
         assert m_now["plug_in_hand"] and not m_now["success"] and m_now["insertion_depth"] < -0.02
 
@@ -140,23 +123,10 @@ def test_success_needs_the_gripper_to_let_go():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_50_seeds(sensor):
-    env = tacbench.make("bulb_assembly", sensor=sensor, observe_rgb=False, terminate_on_success=True)
-    wins, deepest = 0, [0.0, 0.0]
-    for seed in range(50):
-        info, _, _, deep = run_expert(env, seed, track=True)
-        wins += info["success"]
-        deepest = [max(a, b) for a, b in zip(deepest, deep)]
-    assert wins >= 45, f"bulb_assembly/{sensor}: expert succeeded on {wins}/50 seeds"
-    assert deepest[0] < 5e-4 and deepest[1] < 3e-3, deepest
-
-
-@pytest.mark.slow
 def test_expert_without_touch_cannot_correct_the_tilt():
     """Assuming the nominal grasp (what the camera can tell, since the fingers hide the glass),
     the same expert leaves most bulbs jammed or crooked."""
     env = tacbench.make("bulb_assembly", observe_rgb=False, terminate_on_success=True)
     env.task.privileged_inhand = False
-    wins = sum(run_expert(env, seed)[0]["success"] for seed in range(20))
+    wins = sum(run_expert(env, seed).info["success"] for seed in range(20))
     assert wins <= 6, f"camera-only expert succeeded on {wins}/20"

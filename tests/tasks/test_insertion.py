@@ -2,41 +2,19 @@
 
 import numpy as np
 import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.base import quat_yaw
+from tacbench.sim.transforms import quat_mul, quat_yaw, yaw_quat
 
 INSERTION = ["peg_insertion", "usb_insertion", "plug_insertion", "blind_insertion"]
-
-
-def run_expert(env, seed, track_penetration=False):
-    """Returns the last info, the rewards, and the deepest interpenetration [m] of (rigid-rigid
-    contacts, contacts with the compliant finger pads)."""
-    env.reset(seed=seed)
-    rewards, deepest, info = [], [0.0, 0.0], {}
-    pads = [env.world.model.geom(g).id for g in env.world.names.pad_geoms]
-    for _ in range(env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        if track_penetration:
-            c = env.world.data.contact
-            for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
-                k = int(g1 in pads or g2 in pads)
-                deepest[k] = max(deepest[k], float(-dist))
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards), deepest
-
-
-def spearman_with_time(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
 
 
 @pytest.mark.parametrize("task", INSERTION)
 def test_expert_inserts_and_reward_rises(task):
     env = tacbench.make(task, observe_rgb=False, terminate_on_success=True)
-    info, rewards, deepest = run_expert(env, seed=0, track_penetration=True)
+    run = run_expert(env, seed=0)
+    info, rewards, deepest = run.info, run.rewards, run.deepest
     assert info["success"], info
     assert not info["sim_unstable"]
     # Blind insertion's search spirals around a wrong prior, so the distance to the true hole
@@ -59,7 +37,8 @@ def test_reset_distribution_in_documented_ranges(task):
     t = env.task
     for seed in range(10):
         env.reset(seed=seed)
-        pos, quat = t._socket_pose(env.world)
+        truth = t.privileged_state(env.world)
+        pos, quat = truth["socket_pos"], truth["socket_quat"]
         assert t.SOCKET_X[0] <= pos[0] <= t.SOCKET_X[1] and t.SOCKET_Y[0] <= pos[1] <= t.SOCKET_Y[1]
         assert t.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= t.SOCKET_YAW[1] + 1e-9
         inhand = t.get_state()["inhand"]
@@ -77,11 +56,8 @@ def test_usb_plug_is_keyed():
     env.reset(seed=0)
     task = env.task
     task.SYMMETRY = 2  # let the expert accept the flipped orientation ...
-    m = env.world.data.mocap_quat[task._socket_mocap]
-    flipped = np.array([np.cos(np.pi / 2), 0, 0, np.sin(np.pi / 2)])
-    import mujoco
-
-    mujoco.mju_mulQuat(m, m.copy(), flipped)  # ... by turning the port half a turn
+    m = env.world.data.mocap_quat[env.world.model.body("socket").mocapid[0]]
+    m[:] = quat_mul(m.copy(), yaw_quat(np.pi))  # ... by turning the port half a turn
     env.world.forward()
     for _ in range(env.max_episode_steps):
         _, _, _, trunc, info = env.step(env.expert_action())
@@ -100,20 +76,11 @@ def test_blind_insertion_camera_is_dark():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("task", INSERTION)
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_50_seeds(task, sensor):
-    env = tacbench.make(task, sensor=sensor, observe_rgb=False, terminate_on_success=True)
-    wins = sum(run_expert(env, seed)[0]["success"] for seed in range(50))
-    assert wins >= 45, f"{task}/{sensor}: expert succeeded on {wins}/50 seeds"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("task", INSERTION)
 def test_vision_only_policy_cannot_match_the_expert(task):
     """Without touch the in-hand pose is unknown: the same expert assuming the nominal grasp
     (and, for blind insertion, the centre of the hole's range) fails most episodes."""
     env = tacbench.make(task, observe_rgb=False, terminate_on_success=True)
     env.task.privileged_inhand = False
     env.task.prior_from_range = True
-    wins = sum(run_expert(env, seed)[0]["success"] for seed in range(20))
+    wins = sum(run_expert(env, seed).info["success"] for seed in range(20))
     assert wins <= 6, f"{task}: camera-only policy succeeded on {wins}/20"

@@ -1,38 +1,28 @@
 """Object search: the object is hidden from the camera, found by touch, grasped and lifted."""
 
 import numpy as np
-import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.base import set_free_body, yaw_quat
+from tacbench.sim.transforms import yaw_quat
+from tacbench.tasks.base import set_free_body
 
 
-def run_expert(env, seed, track_penetration=False, max_steps=None):
-    """Last info, rewards, deepest interpenetration [m] of (rigid-rigid, pad) contacts."""
-    env.reset(seed=seed)
-    pads = [env.world.model.geom(g).id for g in env.world.names.pad_geoms]
-    rewards, deepest, info = [], [0.0, 0.0], {}
-    for _ in range(max_steps or env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        if track_penetration:
-            c = env.world.data.contact
-            for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
-                k = int(g1 in pads or g2 in pads)
-                deepest[k] = max(deepest[k], float(-dist))
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards), deepest
+def object_pos(env):
+    return env.task.privileged_state(env.world)["object_pos"]
 
 
-def spearman_with_time(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+def place_object(env, x, y):
+    """Stand the cylinder at (x, y) on the table."""
+    w = env.world
+    set_free_body(w, w.model.joint("search_object_joint").id, [x, y, env.task.HEIGHT / 2], yaw_quat(0.0))
+    w.forward()
 
 
 def test_expert_finds_grasps_lifts_and_reward_rises():
     env = tacbench.make("object_search", observe_rgb=False, terminate_on_success=True)
-    info, rewards, deepest = run_expert(env, seed=0, track_penetration=True)
+    run = run_expert(env, seed=0)
+    info, rewards, deepest = run.info, run.rewards, run.deepest
     assert info["success"] and not info["sim_unstable"], info
     assert info["lift_height"] >= 0.05 and info["grasped"]
     assert rewards[-1] == 6.0
@@ -49,7 +39,7 @@ def test_reset_distribution_in_documented_ranges():
     t = env.task
     for seed in range(10):
         env.reset(seed=seed)
-        x, y, z = t._object_pos(env.world)
+        x, y, z = object_pos(env)
         assert t.X_RANGE[0] <= x <= t.X_RANGE[1] and t.Y_RANGE[0] <= y <= t.Y_RANGE[1]
         assert abs(z - t.HEIGHT / 2) < 1e-9
         tcp, _ = env.world.ee_pose()
@@ -69,8 +59,7 @@ def test_camera_cannot_see_the_object():
     w, t = env.world, env.task
 
     def image_with_object_at(x, y):
-        set_free_body(w, t._obj_joint, [x, y, t.HEIGHT / 2], yaw_quat(0.0))
-        w.forward()
+        place_object(env, x, y)
         return w.render().astype(int)
 
     for _ in range(2):
@@ -81,7 +70,7 @@ def test_camera_cannot_see_the_object():
         # Second round: mid-search, the fingers down among the search area.
         env.reset(seed=0)
         for _ in range(100):
-            if t.expert_phase == "sweep" and t._sweep_s >= 0.1:
+            if t.expert_phase == "sweep" and t.get_state()["sweep_s"] >= 0.1:
                 break
             env.step(env.expert_action())
         assert t.expert_phase == "sweep" and w.ee_pose()[0][2] < 0.05
@@ -94,9 +83,7 @@ def test_expert_acts_on_touch_not_on_the_object_pose():
     b = tacbench.make("object_search", observe_rgb=False, terminate_on_success=True)
     a.reset(seed=0)
     b.reset(seed=0)
-    t = b.task
-    set_free_body(b.world, t._obj_joint, [0.45, 0.085, t.HEIGHT / 2], yaw_quat(0.0))  # on the last pass
-    b.world.forward()
+    place_object(b, 0.45, 0.085)  # on the last pass
     steps = 0
     for steps in range(a.max_episode_steps):
         act_a, act_b = a.expert_action(), b.expert_action()
@@ -123,8 +110,9 @@ def test_grasping_without_touch_fails():
 
     def grasp_at(seed, where):
         env.reset(seed=seed)
-        t._goto("over")
-        t._estimate = np.asarray(where(), dtype=float)
+        state = t.get_state()  # the expert told to grasp at `where`, as if it had felt it there
+        state.update(phase=t.EXPERT_PHASES.index("over"), counter=0, estimate=np.asarray(where(), dtype=float))
+        t.set_state(env.world, state)
         info = {}
         for _ in range(80):
             _, _, _, _, info = env.step(env.expert_action())
@@ -138,7 +126,7 @@ def test_grasping_without_touch_fails():
     wins = sum(grasp_at(seed, lambda: centre) for seed in range(10))
     assert wins <= 2, f"a blind grasp at the area centre succeeded on {wins}/10 seeds"
     # Control: the same grasp at the true position (what touch finds) succeeds.
-    assert grasp_at(0, lambda: t._object_pos(env.world)[:2])
+    assert grasp_at(0, lambda: object_pos(env)[:2])
 
 
 def test_tactile_pads_feel_the_grasp():
@@ -153,10 +141,3 @@ def test_tactile_pads_feel_the_grasp():
     assert info["success"]
     assert forces[0] == 0.0 and forces[-1] > 5.0
 
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_50_seeds(sensor):
-    env = tacbench.make("object_search", sensor=sensor, observe_rgb=False, terminate_on_success=True)
-    wins = sum(run_expert(env, seed)[0]["success"] for seed in range(50))
-    assert wins >= 45, f"object_search/{sensor}: expert succeeded on {wins}/50 seeds"

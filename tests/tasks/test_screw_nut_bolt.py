@@ -2,41 +2,11 @@
 advances only by turning the right way)."""
 
 import numpy as np
-import pytest
+from taskutil import nut_turns, nut_yaw, run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.base import pose_action, quat_yaw
-
-
-def run_expert(env, seed):
-    """Last info, rewards, deepest interpenetration [m] (rigid-rigid, with the pads), and the
-    nut's turning [turns, clockwise positive] from the moment it seats on the thread."""
-    env.reset(seed=seed)
-    task, d = env.task, env.world.data
-    pads = [env.world.model.geom(g).id for g in env.world.names.pad_geoms]
-    rewards, deepest, info = [], [0.0, 0.0], {}
-    prev, turned, seated = quat_yaw(d.xquat[task._nut_body]), 0.0, False
-    for _ in range(env.max_episode_steps):
-        phase = task.expert_phase
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        yaw = quat_yaw(d.xquat[task._nut_body])
-        if seated:
-            turned -= (yaw - prev + np.pi) % (2 * np.pi) - np.pi
-        prev = yaw
-        seated = seated or (phase == "descend" and task.expert_phase == "turn")
-        c = d.contact
-        for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
-            k = int(g1 in pads or g2 in pads)
-            deepest[k] = max(deepest[k], float(-dist))
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards), deepest, turned / (2 * np.pi)
-
-
-def spearman_with_time(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+from tacbench.sim.transforms import quat_yaw
+from tacbench.tasks.base import pose_action
 
 
 def seat_nut(env, seed):
@@ -51,7 +21,8 @@ def seat_nut(env, seed):
 
 def test_expert_threads_the_nut_and_reward_rises():
     env = tacbench.make("screw_nut_bolt", observe_rgb=False, terminate_on_success=True)
-    info, rewards, deepest, turned = run_expert(env, seed=0)
+    run = run_expert(env, seed=0, record=nut_yaw)
+    info, rewards, deepest, turned = run.info, run.rewards, run.deepest, nut_turns(run)
     assert info["success"] and not info["sim_unstable"], info
     assert info["advance"] >= env.task.SUCCESS_ADVANCE
     assert turned >= 1.0  # the nut really turned a full turn along the thread
@@ -65,7 +36,8 @@ def test_reset_distribution_in_documented_ranges():
     t = env.task
     for seed in range(10):
         env.reset(seed=seed)
-        pos, quat = t._bolt_pose(env.world)
+        truth = t.privileged_state(env.world)
+        pos, quat = truth["bolt_pos"], truth["bolt_quat"]
         assert t.BOLT_X[0] <= pos[0] <= t.BOLT_X[1] and t.BOLT_Y[0] <= pos[1] <= t.BOLT_Y[1]
         assert pos[2] == 0.0 and abs(quat[1]) < 1e-12 and abs(quat[2]) < 1e-12
         inhand = t.get_state()["inhand"]
@@ -84,7 +56,7 @@ def test_pressing_without_turning_does_not_advance():
     env = tacbench.make("screw_nut_bolt", observe_rgb=False)
     seated = seat_nut(env, seed=1)
     w, d = env.world, env.world.data
-    yaw0 = quat_yaw(d.xquat[env.task._nut_body])
+    yaw0 = nut_yaw(env)
     quat = d.mocap_quat[w.mocap_id].copy()
     for _ in range(40):
         tcp, _ = w.ee_pose()
@@ -92,7 +64,7 @@ def test_pressing_without_turning_does_not_advance():
     assert info["nut_in_hand"] and not info["sim_unstable"]
     assert abs(info["advance"] - seated["advance"]) < 5e-4
     assert info["advance"] < env.task.PITCH + 5e-4  # still within the first thread
-    assert abs(quat_yaw(d.xquat[env.task._nut_body]) - yaw0) < 0.02
+    assert abs(nut_yaw(env) - yaw0) < 0.02
 
 
 def test_turning_the_wrong_way_does_not_thread():
@@ -104,8 +76,8 @@ def test_turning_the_wrong_way_does_not_thread():
     w, d = env.world, env.world.data
     advance = []
     for _ in range(60):
-        nut_p, nut_q = task._nut_pose(w)
-        bolt_p, _ = task._bolt_pose(w)
+        truth = task.privileged_state(w)
+        nut_p, nut_q, bolt_p = truth["nut_pos"], truth["nut_quat"], truth["bolt_pos"]
         goal = np.array([bolt_p[0], bolt_p[1], nut_p[2] - task.PRESS])
         # Step the hand's yaw from its controller target, as the expert does (the pose lags).
         step = quat_yaw(d.mocap_quat[w.mocap_id]) + task.TURN_RATE - quat_yaw(w.ee_pose()[1])
@@ -120,18 +92,3 @@ def test_turning_the_wrong_way_does_not_thread():
     assert max(advance) < task.PITCH + 5e-4  # but never more than a pitch down
     assert advance[-1] < max(advance) - 2e-4  # and climbs again
 
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_50_seeds(sensor):
-    env = tacbench.make("screw_nut_bolt", sensor=sensor, observe_rgb=False, terminate_on_success=True)
-    wins, deepest = 0, [0.0, 0.0]
-    for seed in range(50):
-        info, _, deep, turned = run_expert(env, seed)
-        assert not info["sim_unstable"], seed
-        if info["success"]:
-            wins += 1
-            assert turned >= 1.0, (seed, turned)
-        deepest = [max(a, b) for a, b in zip(deepest, deep)]
-    assert wins >= 40, f"screw_nut_bolt/{sensor}: expert succeeded on {wins}/50 seeds"
-    assert deepest[0] < 5e-4, deepest

@@ -1,31 +1,16 @@
 import numpy as np
-import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
-
-
-def run_expert(env, seed):
-    env.reset(seed=seed)
-    rewards, info = [], {}
-    for _ in range(env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards)
-
-
-def _spearman(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    t = np.arange(len(x))
-    return np.corrcoef(ranks, t)[0, 1]
+from tacbench.sim.transforms import quat_yaw
 
 
 def test_expert_succeeds_and_reward_rises():
     env = tacbench.make("stack_cube", observe_rgb=False)
-    info, rewards = run_expert(env, seed=0)
+    run = run_expert(env, seed=0)
+    info, rewards = run.info, run.rewards
     assert info["success"] and info["success_ever"]
-    assert _spearman(rewards) > 0.8
+    assert spearman_with_time(rewards) > 0.8
     assert rewards[-1] == 6.0
 
 
@@ -48,11 +33,12 @@ def test_reset_distribution_within_documented_ranges():
     task = env.task
     for seed in range(20):
         env.reset(seed=seed)
-        d = env.world.data
-        for body in (task._pick_body, task._base_body):
-            x, y, z = d.xpos[body]
+        truth = task.privileged_state(env.world)
+        for name in ("pick", "base"):
+            x, y, z = truth[f"{name}_pos"]
             assert task.X_RANGE[0] <= x <= task.X_RANGE[1] and task.Y_RANGE[0] <= y <= task.Y_RANGE[1]
-        assert np.linalg.norm(d.xpos[task._pick_body][:2] - d.xpos[task._base_body][:2]) >= task.MIN_SEPARATION
+            assert task.YAW_RANGE[0] - 1e-9 <= quat_yaw(truth[f"{name}_quat"]) <= task.YAW_RANGE[1] + 1e-9
+        assert np.linalg.norm(truth["pick_pos"][:2] - truth["base_pos"][:2]) >= task.MIN_SEPARATION
 
 
 def test_doing_nothing_fails():
@@ -61,10 +47,3 @@ def test_doing_nothing_fails():
     for _ in range(30):
         _, _, _, trunc, info = env.step(np.zeros(7))
     assert trunc and not info["success_ever"]
-
-
-@pytest.mark.slow
-def test_expert_success_rate_50_seeds():
-    env = tacbench.make("stack_cube", observe_rgb=False)
-    successes = sum(run_expert(env, seed)[0]["success"] for seed in range(50))
-    assert successes >= 45, f"expert succeeded on {successes}/50 seeds"

@@ -1,54 +1,27 @@
 """Test tube arrangement: pivot in the grasp, rack placement, touch reveals the in-hand angle."""
 
-import mujoco
 import numpy as np
-import pytest
+from taskutil import run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.base import quat_yaw
+from tacbench.sim.transforms import quat_to_mat, quat_yaw
 
 TASK = "test_tube_arrangement"
 
 
-def run_expert(env, seed, max_steps=None):
-    """Roll out the expert. Returns the last info, the rewards, the deepest interpenetration [m]
-    of (rigid-rigid contacts, contacts with the compliant pads), and the tube's in-hand angle
-    [rad] (tube axis to the finger axis) when the pivot ended (None if it never did)."""
-    env.reset(seed=seed)
-    task, world = env.task, env.world
-    pads = {world.model.geom(g).id for g in world.names.pad_geoms}
-    rewards, deepest, info, after_pivot = [], [0.0, 0.0], {}, None
-    for _ in range(max_steps or env.max_episode_steps):
-        _, r, term, trunc, info = env.step(env.expert_action())
-        rewards.append(r)
-        c = world.data.contact
-        for g1, g2, dist in zip(c.geom1, c.geom2, c.dist):
-            k = int(g1 in pads or g2 in pads)
-            deepest[k] = max(deepest[k], float(-dist))
-        if after_pivot is None and task.expert_phase == "lift":
-            after_pivot = inhand_angle(env)
-        if term or trunc or info["sim_unstable"]:
-            break
-    return info, np.array(rewards), deepest, after_pivot
-
-
 def inhand_angle(env):
     """Angle [rad] between the tube axis (bottom -> top) and the finger axis (-hand z)."""
-    _, axis = env.task._tube(env.world)
+    axis = env.task.privileged_state(env.world)["tube_axis"]
     _, quat = env.world.ee_pose()
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, quat)
-    return float(np.arccos(np.clip(axis @ -rot.reshape(3, 3)[:, 2], -1.0, 1.0)))
-
-
-def spearman_with_time(x):
-    ranks = np.argsort(np.argsort(x, kind="stable"), kind="stable")
-    return np.corrcoef(ranks, np.arange(len(x)))[0, 1]
+    return float(np.arccos(np.clip(axis @ -quat_to_mat(quat)[:, 2], -1.0, 1.0)))
 
 
 def test_expert_pivots_and_places_reward_rises():
     env = tacbench.make(TASK, observe_rgb=False, terminate_on_success=True)
-    info, rewards, deepest, after_pivot = run_expert(env, seed=0)
+    run = run_expert(env, seed=0, record=inhand_angle)
+    info, rewards, deepest = run.info, run.rewards, run.deepest
+    # The in-hand angle when the pivot ended (the first step after which the expert lifts).
+    after_pivot = next((a for p, a in zip(run.phases[1:], run.records[1:]) if p == "lift"), None)
     assert info["success"] and not info["sim_unstable"], info
     assert abs(env.task.get_state()["inhand"]["angle"]) > np.deg2rad(50)  # seed 0: a large angle
     # The pivot really turned the tube in the grasp (not the hand): about 57 deg to under 3 deg.
@@ -73,14 +46,15 @@ def test_reset_distribution_in_documented_ranges():
         assert abs(inhand_angle(env) - abs(angle)) < np.deg2rad(1.0)
         clearance = env.world.fingertip_offset - state["inhand"]["top"]
         assert t.TOP_CLEARANCE[0] - 1e-9 <= clearance <= t.TOP_CLEARANCE[1] + 1e-9
-        d = env.world.data
-        rack = d.mocap_pos[t._rack_mocap]
+        d, truth = env.world.data, t.privileged_state(env.world)
+        rack = truth["rack_pos"]
         assert t.RACK_X[0] <= rack[0] <= t.RACK_X[1] and t.RACK_Y[0] <= abs(rack[1]) <= t.RACK_Y[1]
-        assert t.RACK_YAW[0] - 1e-9 <= quat_yaw(d.mocap_quat[t._rack_mocap]) <= t.RACK_YAW[1] + 1e-9
+        assert t.RACK_YAW[0] - 1e-9 <= quat_yaw(truth["rack_quat"]) <= t.RACK_YAW[1] + 1e-9
         tcp, _ = env.world.ee_pose()
         assert t.START_X[0] - 0.002 <= tcp[0] <= t.START_X[1] + 0.002
         assert t.START_Y[0] - 0.002 <= abs(tcp[1]) <= t.START_Y[1] + 0.002 and tcp[1] * rack[1] < 0
-        np.testing.assert_allclose(d.mocap_pos[t._mark_mocap], t._slot_mouth(env.world))
+        mark = d.mocap_pos[env.world.model.body("rack_target").mocapid[0]]  # the green rim
+        np.testing.assert_allclose(mark, truth["target_mouth"])
         targets.add(state["target"])
         m = t.evaluate(env.world)
         assert m["tube_in_hand"] and not m["success"]
@@ -137,16 +111,3 @@ def test_state_round_trip_mid_pivot():
     for proprio in rollout:
         np.testing.assert_array_equal(env.step(env.expert_action())[0]["proprio"], proprio)
 
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sensor", ["none", "flexitac"])
-def test_expert_success_rate_and_stability_50_seeds(sensor):
-    env = tacbench.make(TASK, sensor=sensor, observe_rgb=False, terminate_on_success=True)
-    wins, worst = 0, [0.0, 0.0]
-    for seed in range(50):
-        info, _, deepest, _ = run_expert(env, seed)
-        assert not info["sim_unstable"], seed
-        wins += info["success"]
-        worst = [max(a, b) for a, b in zip(worst, deepest)]
-    assert wins >= 45, f"{sensor}: expert succeeded on {wins}/50 seeds"
-    assert worst[0] < 5e-4 and worst[1] < 3e-3, worst

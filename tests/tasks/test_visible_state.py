@@ -1,12 +1,12 @@
 """The opt-in ``state`` observation: shape, dtype and space for every task, and that it shows what
 a camera could see (a visible change moves it) but nothing that only touch can reveal (a change of
-a hidden quantity leaves it exactly as it was)."""
+a hidden quantity leaves it exactly as it was); and the contract of every task's privileged state."""
 
-import mujoco
 import numpy as np
 import pytest
 
 import tacbench
+from tacbench.sim.transforms import quat_mul, rotvec_to_quat, yaw_quat
 
 TASKS = tacbench.list_tasks()
 INSERTION = ("peg_insertion", "usb_insertion", "plug_insertion", "bulb_assembly")
@@ -34,9 +34,9 @@ def _state(env):
 
 
 def _free(env, joint):
+    """qpos address of ``joint``."""
     m = env.world.model
-    jid = m.joint(joint).id
-    return m.jnt_qposadr[jid]
+    return m.jnt_qposadr[m.joint(joint).id]
 
 
 def _nudge_free(env, joint, dpos=(0.002, -0.0015, 0.001), rotvec=(0.04, -0.03, 0.02)):
@@ -44,20 +44,21 @@ def _nudge_free(env, joint, dpos=(0.002, -0.0015, 0.001), rotvec=(0.04, -0.03, 0
     d = env.world.data
     adr = _free(env, joint)
     d.qpos[adr : adr + 3] += dpos
-    dq = np.zeros(4)
-    mujoco.mju_axisAngle2Quat(dq, np.asarray(rotvec) / np.linalg.norm(rotvec), np.linalg.norm(rotvec))
-    q = np.zeros(4)
-    mujoco.mju_mulQuat(q, d.qpos[adr + 3 : adr + 7].copy(), dq)
-    d.qpos[adr + 3 : adr + 7] = q
+    d.qpos[adr + 3 : adr + 7] = quat_mul(d.qpos[adr + 3 : adr + 7].copy(), rotvec_to_quat(np.asarray(rotvec)))
 
 
 def _move_mocap(env, body, dpos=(0.01, -0.01, 0.0), dyaw=0.0):
     m, d = env.world.model, env.world.data
     k = m.body(body).mocapid[0]
     d.mocap_pos[k] += dpos
-    q = np.zeros(4)
-    mujoco.mju_mulQuat(q, np.array([np.cos(dyaw / 2), 0.0, 0.0, np.sin(dyaw / 2)]), d.mocap_quat[k].copy())
-    d.mocap_quat[k] = q
+    d.mocap_quat[k] = quat_mul(yaw_quat(dyaw), d.mocap_quat[k].copy())
+
+
+def _set_task_state(env, **entries):
+    """Change entries of the task's internal state (hidden episode parameters and the like)."""
+    state = env.task.get_state()
+    state.update(entries)
+    env.task.set_state(env.world, state)
 
 
 def _hidden(task, env):
@@ -68,15 +69,15 @@ def _hidden(task, env):
     if task == "blind_insertion":  # the hole itself, in the dark (and the plate centred on it)
         _move_mocap(env, "socket", dpos=(0.006, -0.004, 0.0))
     elif task == "ball_classification":  # swap the balls' classes and compliances
-        classes = ["soft" if c == "hard" else "hard" for c in t._props["classes"]]
-        t._props = {"classes": classes, "timeconst": [t.SOFT_TC[1] if c == "soft" else t.HARD_TC[0] for c in classes]}
-        t._apply_props()
+        classes = ["soft" if c == "hard" else "hard" for c in t.privileged_state(env.world)["ball_class"]]
+        tcs = [t.SOFT_TC[1] if c == "soft" else t.HARD_TC[0] for c in classes]
+        _set_task_state(env, props={"classes": classes, "timeconst": tcs})
     elif task == "object_search":  # the cylinder elsewhere behind the screen
         adr = _free(env, "search_object_joint")
         env.world.data.qpos[adr : adr + 2] = [0.58 if env.world.data.qpos[adr] < 0.5 else 0.42, 0.07]
     elif task in DOORS:  # friction and damping of the joint
-        t._params = {**t._params, "frictionloss": 2 * t._params["frictionloss"], "damping": 0.5 * t._params["damping"]}
-        t._apply_params()
+        p = t.get_state()["params"]
+        _set_task_state(env, params={**p, "frictionloss": 2 * p["frictionloss"], "damping": 0.5 * p["damping"]})
     elif task == "stack_cube":  # nothing is occluded: the masses (felt when lifting) are hidden
         m.body_mass[m.body("cube_pick").id] *= 2.0
         m.body_mass[m.body("cube_base").id] *= 0.5
@@ -89,9 +90,9 @@ def _visible(task, env):
     if task in INSERTION:
         _move_mocap(env, SOCKET_BODY.get(task, "socket"))
     elif task == "blind_insertion":
-        t._prior = t._prior + np.array([0.005, 0.0, 0.0])
+        _set_task_state(env, prior=t.get_state()["prior"] + np.array([0.005, 0.0, 0.0]))
     elif task in DOORS:
-        d.qpos[t._qadr] += 0.2 if t.JOINT_TYPE == "hinge" else 0.03
+        d.qpos[m.jnt_qposadr[m.joint("door_joint").id]] += 0.2 if t.JOINT_TYPE == "hinge" else 0.03
     elif task == "stack_cube":
         _nudge_free(env, "cube_base_joint", dpos=(0.01, 0.0, 0.0), rotvec=(0.0, 0.0, 0.2))
     elif task == "ball_classification":
@@ -99,7 +100,7 @@ def _visible(task, env):
     elif task == "object_search":
         m.geom_pos[m.geom("search_screen").id] += [0.02, 0.0, 0.0]
     elif task == "gears_assembly":
-        d.qpos[t._hinge_qpos] += 0.1
+        d.qpos[_free(env, "neighbour_hinge")] += 0.1
     elif task == "screw_nut_bolt":
         _move_mocap(env, "bolt", dyaw=0.3)
     elif task == "test_tube_arrangement":
@@ -156,7 +157,7 @@ def test_state_hides_what_only_touch_reveals(task):
     ("plug_insertion", lambda env: _move_mocap(env, "socket", dpos=(0, 0, 0), dyaw=np.pi)),
     ("stack_cube", lambda env: _nudge_free(env, "cube_pick_joint", dpos=(0, 0, 0), rotvec=(0, 0, np.pi / 2))),
     ("test_tube_arrangement", lambda env: _move_mocap(env, "rack", dpos=(0, 0, 0), dyaw=np.pi)),
-    ("gears_assembly", lambda env: env.world.data.qpos.__setitem__(env.task._hinge_qpos,
+    ("gears_assembly", lambda env: env.world.data.qpos.__setitem__(_free(env, "neighbour_hinge"),
                                                                    env.task.neighbour_angle(env.world) + np.pi / 6)),
 ], ids=["plug_half_turn", "cube_quarter_turn", "rack_half_turn", "neighbour_one_pitch"])
 def test_state_ignores_symmetric_turns(task, turn):
@@ -193,3 +194,31 @@ def test_positions_relative_to_the_tcp_follow_the_hand(task):
         i, j = names.index(n), names.index(n[: -len("_from_tcp")])
         np.testing.assert_allclose(obs["state"][offsets[i]:offsets[i] + 3],
                                    obs["state"][offsets[j]:offsets[j] + 3] - tcp, atol=1e-6)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_privileged_state_contract(task):
+    """Named floats and arrays, finite, copies (writing to them changes nothing), and restored
+    with the env's state."""
+    env = _make(task)
+    env.reset(seed=3)
+    truth = env.task.privileged_state(env.world)
+    assert truth and all(isinstance(k, str) for k in truth)
+    kept = {}
+    for name, value in truth.items():
+        assert isinstance(value, (float, np.ndarray)), (name, type(value))
+        if isinstance(value, float) or value.dtype.kind == "f":
+            assert np.all(np.isfinite(value)), name
+        kept[name] = np.copy(value)
+        if isinstance(value, np.ndarray) and value.dtype.kind == "f":
+            value += 1.0
+    again = env.task.privileged_state(env.world)
+    assert again.keys() == kept.keys() and all(np.array_equal(again[k], kept[k]) for k in kept)
+    saved = env.get_state()
+    for _ in range(3):
+        env.step(env.expert_action())
+    env.reset(seed=4)
+    env.set_state(saved)
+    restored = env.task.privileged_state(env.world)
+    assert all(np.array_equal(restored[k], kept[k]) for k in kept)
+    env.close()

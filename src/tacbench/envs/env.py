@@ -277,7 +277,7 @@ class TacBenchEnv(gym.Env):
 
     def _apply_state(self, state: dict[str, Any]) -> None:
         self.world.set_state(state["physics"])
-        self.task.set_state(copy.deepcopy(state["task"]))
+        self.task.set_state(self.world, copy.deepcopy(state["task"]))
         self.touch.set_state(copy.deepcopy(state["touch"]))
         self._elapsed = int(state["elapsed"])
         self._held = int(state["held"])

@@ -53,6 +53,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from tacbench.sim.transforms import quat_to_mat
+
 from .spec import SensorSpec
 
 OFF_PERIOD_S = 1.0e9  # sensor interval while stepping: never recomputed after the first step
@@ -135,9 +137,7 @@ def add_tactile_pad(spec: mujoco.MjSpec, body: mujoco.MjsBody, sensor: SensorSpe
     t = sensor.gel_thickness_m
     pos = np.asarray(pos, float)
     quat = np.asarray(quat, float) / np.linalg.norm(quat)
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, quat)
-    normal = rot.reshape(3, 3)[:, 2]
+    normal = quat_to_mat(quat)[:, 2]
     body.add_geom(name=f"{name}_gel", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fw / 2, fh / 2, t / 2],
                   pos=(pos - normal * t / 2).tolist(), quat=quat.tolist(), rgba=list(rgba))
     body.add_geom(name=f"{name}_surface", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh",

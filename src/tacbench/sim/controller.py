@@ -71,48 +71,6 @@ class ControllerConfig:
             raise ValueError("ControllerConfig.workspace_low must be below workspace_high on every axis")
 
 
-# ---------------------------------------------------------------------------------------------
-# Pure batched functions (N = batch). Quaternions are (w, x, y, z).
-
-
-def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of (..., 4) quaternions."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def rotvec_to_quat(v: np.ndarray) -> np.ndarray:
-    """(..., 3) rotation vectors [rad] to (..., 4) unit quaternions."""
-    angle = np.linalg.norm(v, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(x/2)/x -> 1/2 as x -> 0
-    scale = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-12), 0.5)
-    return np.concatenate([np.cos(half), v * scale], axis=-1)
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions to (..., 3) rotation vectors [rad], angle in [0, pi]."""
-    q = np.where(q[..., :1] < 0, -q, q)
-    vec = q[..., 1:]
-    s = np.linalg.norm(vec, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., :1])
-    scale = np.where(s > 1e-12, angle / np.maximum(s, 1e-12), 2.0)
-    return vec * scale
-
-
 def update_target(
     target_pos: np.ndarray,
     target_quat: np.ndarray,

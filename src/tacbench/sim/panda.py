@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from tacbench.sim.transforms import axis_angle_quat, mat_to_quat
+
 # Modified DH parameters (a_{i-1} [m], d_i [m], alpha_{i-1} [rad]) for joints 1..7 and the flange.
 DH = (
     (0.0, 0.333, 0.0),
@@ -121,12 +123,6 @@ class RobotNames:
     link_bodies: tuple[str, ...] = field(default=())
 
 
-def _axis_angle_quat(axis: tuple[float, float, float], angle: float) -> list[float]:
-    axis_arr = np.asarray(axis, dtype=float)
-    axis_arr = axis_arr / np.linalg.norm(axis_arr)
-    return [float(np.cos(angle / 2)), *(np.sin(angle / 2) * axis_arr).tolist()]
-
-
 def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> None:
     g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], rgba=rgba)
     g.fromto = [*a, *b]
@@ -144,7 +140,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
     joints, links = [], []
     for i, ((a, d, alpha), (lo, hi)) in enumerate(zip(DH, JOINT_LIMITS)):
         pos = [a, -np.sin(alpha) * d, np.cos(alpha) * d]
-        body = parent.add_body(name=f"panda_link{i + 1}", pos=pos, quat=_axis_angle_quat((1, 0, 0), alpha))
+        body = parent.add_body(name=f"panda_link{i + 1}", pos=pos, quat=axis_angle_quat((1, 0, 0), alpha).tolist())
         body.gravcomp = 1.0
         name = f"panda_joint{i + 1}"
         body.add_joint(
@@ -166,7 +162,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
         parent = body
 
     # Flange and hand: the real hand is mounted rotated by -45 deg about the flange axis.
-    hand = parent.add_body(name="panda_hand", pos=[0, 0, FLANGE_D], quat=_axis_angle_quat((0, 0, 1), -np.pi / 4))
+    hand = parent.add_body(name="panda_hand", pos=[0, 0, FLANGE_D], quat=axis_angle_quat((0, 0, 1), -np.pi / 4).tolist())
     hand.gravcomp = 1.0
     palm = hand.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.025, 0.09, 0.03], pos=[0, 0, 0.03], rgba=white)
     palm.mass = HAND_MASS
@@ -206,9 +202,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
         z_axis = np.array([0.0, -sign, 0.0])
         y_axis = np.array([0.0, 0.0, 1.0])
         x_axis = np.cross(y_axis, z_axis)
-        rot = np.stack([x_axis, y_axis, z_axis], axis=1)
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, rot.reshape(-1))
+        quat = mat_to_quat(np.stack([x_axis, y_axis, z_axis], axis=1))
         pad_centre = [0.0, 0.0, 0.006 + pad_l / 2]
         pad = finger.add_body(name=f"pad_{side}", pos=pad_centre, quat=quat.tolist())
         pad.gravcomp = 1.0

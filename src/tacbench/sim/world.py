@@ -14,6 +14,7 @@ import numpy as np
 from tacbench._checks import integer, real
 from tacbench.sim import controller as ctl
 from tacbench.sim.panda import FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
+from tacbench.sim.transforms import mat_to_quat
 
 WORKSPACE_CAMERA = "workspace"
 _UNSTABLE_WARNINGS = (
@@ -78,9 +79,7 @@ def _look_at_quat(eye, target, up=(0.0, 0.0, 1.0)) -> list[float]:
     right = np.cross(up, back)
     right /= np.linalg.norm(right)
     cam_up = np.cross(back, right)
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.stack([right, cam_up, back], axis=1).reshape(-1))
-    return quat.tolist()
+    return mat_to_quat(np.stack([right, cam_up, back], axis=1)).tolist()
 
 
 def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
@@ -165,9 +164,7 @@ class World:
     # --- robot state ------------------------------------------------------------------------
     def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Tool-centre position [m] and orientation quaternion (w, x, y, z), world frame."""
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self.tcp_id])
-        return self.data.site_xpos[self.tcp_id].copy(), quat
+        return self.data.site_xpos[self.tcp_id].copy(), mat_to_quat(self.data.site_xmat[self.tcp_id])
 
     def gripper_width(self) -> float:
         """Distance between the two pad surfaces [m]."""
@@ -201,13 +198,11 @@ class World:
         m, d = self.model, self.data
         quat = np.asarray(quat, dtype=float)
         err = np.zeros(6)
-        cur = np.zeros(4)
         ok = False
         for _ in range(iters):
             mujoco.mj_kinematics(m, d)
             err[:3] = np.asarray(pos) - d.site_xpos[self.tcp_id]
-            mujoco.mju_mat2Quat(cur, d.site_xmat[self.tcp_id])
-            mujoco.mju_subQuat(err[3:], quat, cur)  # body frame of the TCP
+            mujoco.mju_subQuat(err[3:], quat, mat_to_quat(d.site_xmat[self.tcp_id]))  # body frame of the TCP
             err[3:] = d.site_xmat[self.tcp_id].reshape(3, 3) @ err[3:]  # to world frame
             if np.linalg.norm(err) < tol:
                 ok = True

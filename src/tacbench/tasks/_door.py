@@ -28,16 +28,17 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    is_grasped,
-    pose_action,
+from tacbench.sim.transforms import (
+    axis_angle_quat,
+    mat_to_quat,
+    quat_conj,
+    quat_mul,
+    quat_rotate,
     quat_yaw,
+    wrap_angle,
     yaw_quat,
 )
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, is_grasped, pose_action
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
 WOOD = (0.72, 0.55, 0.38, 1.0)
@@ -45,23 +46,6 @@ DARK_WOOD = (0.5, 0.36, 0.24, 1.0)
 PANEL = (0.82, 0.84, 0.88, 1.0)
 HANDLE = (0.2, 0.25, 0.6, 1.0)
 GLASS = (0.7, 0.85, 0.95, 0.35)
-
-
-def mat_to_quat(mat: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(-1))
-    return q
-
-
-def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    out = np.zeros(3)
-    mujoco.mju_rotVecQuat(out, np.asarray(v, dtype=float), np.asarray(q, dtype=float))
-    return out
-
-
-def axis_angle_quat(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
-    return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * axis)])
 
 
 def add_box(body: mujoco.MjsBody, lo, hi, rgba, name: str | None = None, collide: bool = True,
@@ -130,6 +114,13 @@ class DoorTask(Task):
     GRASP_STEPS: ClassVar[int] = 6
     RELEASE_STEPS: ClassVar[int] = 6
     LOST_STEPS: ClassVar[int] = 3  # steps without a two-pad grasp during the pull before re-grasping
+    # Expert tolerances: of the controller target to a goal [m] (executed noise keeps the
+    # target off the goal by about 2 mm), of the hand to the pre-grasp point and to the grasp
+    # site [m], and of the hand's orientation before descending [rad].
+    TARGET_TOL = 3e-3
+    PREGRASP_TOL: ClassVar[float] = 0.01
+    GRASP_TOL: ClassVar[float] = 0.004
+    ORIENT_TOL: ClassVar[float] = 0.02
     # The expert turns its hand with the grasp site (a hinge door turns the handle). False keeps
     # the yaw it grasped with: what a hand that does not follow the arc does.
     follow_yaw: bool = True
@@ -150,7 +141,6 @@ class DoorTask(Task):
 
     def bind(self, world: World) -> None:
         m = world.model
-        self._world = world
         self._frame_mocap = m.body("door_frame").mocapid[0]
         self._door_body = m.body("door").id
         self._joint = m.joint("door_joint").id
@@ -168,8 +158,8 @@ class DoorTask(Task):
         }
         self.reset_expert()
 
-    def _apply_params(self) -> None:
-        m = self._world.model
+    def _apply_params(self, world: World) -> None:
+        m = world.model
         p = self._params
         shift = np.array([0.0, p["handle_offset"], 0.0])
         m.geom_pos[self._handle] = self._handle_pos0 + shift
@@ -188,7 +178,7 @@ class DoorTask(Task):
             "frictionloss": float(rng.uniform(*self.FRICTIONLOSS)),
             "damping": float(rng.uniform(*self.DAMPING)),
         }
-        self._apply_params()
+        self._apply_params(world)
         d.mocap_pos[self._frame_mocap] = [x, y, 0.0]
         d.mocap_quat[self._frame_mocap] = yaw_quat(yaw)
         d.qpos[self._qadr] = 0.0
@@ -204,6 +194,25 @@ class DoorTask(Task):
 
     def opening(self, world: World) -> float:
         return float(world.data.qpos[self._qadr])
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``opening`` and ``opening_speed``: the door joint's position [m or rad] and velocity;
+        ``frictionloss`` and ``damping``: the joint's drawn friction and damping as the model
+        carries them; ``handle_offset`` [m]: the handle's drawn shift along the door;
+        ``handle_pos`` (3): the handle geom's centre; ``grasp_pos`` (3), ``grasp_quat`` (4):
+        the grasp site's pose (where the expert closes the hand)."""
+        m, d = world.model, world.data
+        grasp_pos, grasp_quat = self.grasp_pose(world)
+        return {
+            "opening": self.opening(world),
+            "opening_speed": float(d.qvel[self._dof]),
+            "frictionloss": float(m.dof_frictionloss[self._dof]),
+            "damping": float(m.dof_damping[self._dof]),
+            "handle_offset": float(self._params["handle_offset"]),
+            "handle_pos": d.geom_xpos[self._handle].copy(),
+            "grasp_pos": grasp_pos,
+            "grasp_quat": grasp_quat,
+        }
 
     # --- visible state ----------------------------------------------------------------------
     STATE_FIELDS = (("frame_pos", 3), ("frame_yaw", 2), ("handle_pos", 3), ("opening", 1))
@@ -255,30 +264,27 @@ class DoorTask(Task):
         """The grasp site orientation or its half-turn about the approach axis (the gripper is
         symmetric), whichever has the yaw closer to ``PREFERRED_YAW``, where the last wrist
         joint is mid-range."""
-        off = (quat_yaw(site_quat) - self.PREFERRED_YAW + np.pi) % (2 * np.pi) - np.pi
+        off = wrap_angle(quat_yaw(site_quat) - self.PREFERRED_YAW)
         return site_quat if abs(off) <= np.pi / 2 else quat_mul(site_quat, np.array([0.0, 0.0, 0.0, 1.0]))
 
     def expert_action(self, world: World) -> np.ndarray:
         d = world.data
         target = d.mocap_pos[world.mocap_id].copy()
         target_q = d.mocap_quat[world.mocap_id].copy()
-        tcp, _ = world.ee_pose()
         site_p, site_q = self.grasp_pose(world)
         hand_q = self._hand_quat(site_q)
         q = self.opening(world)
         phase = self.expert_phase
 
-        def reached(pos, tol):  # 3 mm: executed noise keeps the target off the goal by ~2 mm
-            return np.linalg.norm(target - pos) < 3e-3 and np.linalg.norm(tcp - pos) < tol
-
         if phase == "reach":
             goal = site_p + np.array([0.0, 0.0, self.PREGRASP_HEIGHT])
             act = pose_action(world, goal, hand_q, close=False)
-            if reached(goal, 0.01) and abs(np.dot(target_q, hand_q)) > np.cos(0.02 / 2):
+            turned = abs(np.dot(target_q, hand_q)) > np.cos(self.ORIENT_TOL / 2)
+            if self._reached(world, goal, self.PREGRASP_TOL) and turned:
                 self._advance()
         elif phase == "descend":
             act = pose_action(world, site_p, hand_q, close=False, speed=0.6)
-            if reached(site_p, 0.004):
+            if self._reached(world, site_p, self.GRASP_TOL):
                 self._advance()
         elif phase == "grasp":  # close on the grasp site, kept on it (closed loop)
             act = pose_action(world, site_p, hand_q, close=True)
@@ -324,12 +330,12 @@ class DoorTask(Task):
             "params": dict(self._params),
         }
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._rel_quat = np.array(state["rel_quat"], dtype=float)
         self._params = {k: float(v) for k, v in state["params"].items()}
-        self._apply_params()
-        self._world.forward()  # the handle's place on the door is part of the model
+        self._apply_params(world)
+        world.forward()  # the handle's place on the door is part of the model
 
 
 def path_action(world: World, pos: np.ndarray, quat: np.ndarray, along: np.ndarray, axis: np.ndarray | None,

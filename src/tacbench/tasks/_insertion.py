@@ -15,35 +15,19 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul, rotvec_to_quat
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    place_in_grasp,
-    pose_action,
+from tacbench.sim.transforms import (
+    pose_inv,
+    pose_mul,
+    quat_conj,
+    quat_mul,
+    quat_tilt,
+    quat_to_mat,
     quat_yaw,
+    rotvec_to_quat,
+    wrap_angle,
     yaw_quat,
 )
-
-
-def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.asarray(mat, dtype=float).reshape(-1))
-    return q
-
-
-def _pose_mul(pa, qa, pb, qb):
-    """(pa, qa) * (pb, qb) for rigid transforms (position [m], quaternion w,x,y,z)."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, qa)
-    return pa + rot.reshape(3, 3) @ pb, quat_mul(qa, qb)
-
-
-def _pose_inv(p, q):
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, q)
-    return -rot.reshape(3, 3).T @ p, quat_conj(q)
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, place_in_grasp, pose_action
 
 
 class InsertionTask(Task):
@@ -62,6 +46,13 @@ class InsertionTask(Task):
             2 = half-turn symmetric.
         SOCKET_X, SOCKET_Y, SOCKET_YAW: socket pose ranges.
         START_OFFSET_XY, START_HEIGHT: start of the plug tip relative to the socket mouth.
+        HAND_YAW: half-range of the hand's yaw at the start (about zero for a round socket);
+            HAND_YAW_KEYED: the same about the insertion yaw for a keyed or symmetric one.
+        LATERAL_TOL: largest distance of the tip from the socket axis that counts as inserted.
+        ALIGN_HEIGHT: tip height over the mouth the expert aligns at before going down;
+            ALIGN_TOL, AXIS_TOL: how close to that point and to the socket axis it must get.
+        PRESS_LEAD: how far [m] the expert's target leads the hand downwards while pressing
+            (about 20 N with the default gains).
 
     **State** (``obs_state``): ``socket_pos`` (3), the socket mouth's centre; a keyed or
     half-turn symmetric socket (``SYMMETRY`` 1 or 2) adds ``socket_yaw`` (2), (cos, sin) of
@@ -85,6 +76,13 @@ class InsertionTask(Task):
     START_OFFSET_XY: ClassVar[float] = 0.02
     START_HEIGHT: ClassVar[tuple[float, float]] = (0.04, 0.07)
     SETTLE_STEPS: ClassVar[int] = 6
+    HAND_YAW: ClassVar[float] = 0.3
+    HAND_YAW_KEYED: ClassVar[float] = 0.15
+    LATERAL_TOL: ClassVar[float] = 0.003
+    ALIGN_HEIGHT: ClassVar[float] = 0.012
+    ALIGN_TOL: ClassVar[float] = 0.002
+    AXIS_TOL: ClassVar[float] = 0.01
+    PRESS_LEAD: ClassVar[float] = 0.004
     # Whether the expert reads the true in-hand pose (True) or assumes the nominal grasp (False:
     # what a policy without touch can assume, since the fingers hide the grasp from the camera).
     privileged_inhand: bool = True
@@ -130,7 +128,8 @@ class InsertionTask(Task):
         height = rng.uniform(*self.START_HEIGHT)
         # Hand yaw: the one closest to zero that presents the plug in its socket orientation.
         hand_yaw = self._nearest_insert_yaw(syaw, 0.0)
-        hand_yaw += rng.uniform(-0.15, 0.15) if self.SYMMETRY != 0 else rng.uniform(-0.3, 0.3)
+        hand_yaw += (rng.uniform(-self.HAND_YAW_KEYED, self.HAND_YAW_KEYED) if self.SYMMETRY != 0
+                     else rng.uniform(-self.HAND_YAW, self.HAND_YAW))
         tcp = np.array([sx + off[0], sy + off[1], self.SOCKET_TOP + height + grasp_z])
         world.solve_ik(tcp, gripper_down_quat(hand_yaw))
 
@@ -138,10 +137,8 @@ class InsertionTask(Task):
         # grasp point, which sits inhand_x along the pad width from the TCP.
         tcp_pos, tcp_quat = world.ee_pose()
         rel_q = quat_mul(rotvec_to_quat(np.array([0.0, tilt, 0.0])), np.array([0.0, 1.0, 0.0, 0.0]))
-        rel_rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rel_rot, rel_q)
-        tip_in_hand = np.array([inhand_x, 0.0, 0.0]) + rel_rot.reshape(3, 3) @ np.array([0.0, 0.0, -grasp_z])
-        pos, quat = _pose_mul(tcp_pos, tcp_quat, tip_in_hand, rel_q)
+        tip_in_hand = np.array([inhand_x, 0.0, 0.0]) + quat_to_mat(rel_q) @ np.array([0.0, 0.0, -grasp_z])
+        pos, quat = pose_mul(tcp_pos, tcp_quat, tip_in_hand, rel_q)
         place_in_grasp(world, self._plug_joint, pos, quat, self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
@@ -154,8 +151,7 @@ class InsertionTask(Task):
     def _nearest_insert_yaw(self, socket_yaw: float, current: float) -> float:
         if self.SYMMETRY == 0:
             return current
-        period = 2 * np.pi / self.SYMMETRY
-        return float(current + ((socket_yaw - current + period / 2) % period - period / 2))
+        return float(current + wrap_angle(socket_yaw - current, 2 * np.pi / self.SYMMETRY))
 
     # --- visible state ----------------------------------------------------------------------
     # Keyed and half-turn symmetric subclasses (SYMMETRY 1, 2) declare ("socket_yaw", 2) after it.
@@ -179,7 +175,7 @@ class InsertionTask(Task):
         if self.privileged_inhand:
             return self._plug_pose(world)
         tcp_p, tcp_q = world.ee_pose()
-        return _pose_mul(tcp_p, tcp_q, *self.nominal_inhand())
+        return pose_mul(tcp_p, tcp_q, *self.nominal_inhand())
 
     def _socket_pose(self, world: World):
         d = world.data
@@ -190,17 +186,25 @@ class InsertionTask(Task):
         the expert believes it to be."""
         tip, _ = self._expert_plug_pose(world) if expert else self._plug_pose(world)
         spos, squat = self._socket_pose(world)
-        ip, iq = _pose_inv(spos, squat)
-        return _pose_mul(ip, iq, tip, np.array([1.0, 0, 0, 0]))[0]
+        ip, iq = pose_inv(spos, squat)
+        return pose_mul(ip, iq, tip, np.array([1.0, 0, 0, 0]))[0]
 
     def _axis_error(self, world: World, expert: bool = False) -> float:
         """Angle [rad] between the plug axis and the socket axis."""
         _, q = self._expert_plug_pose(world) if expert else self._plug_pose(world)
         _, sq = self._socket_pose(world)
-        rel = quat_mul(quat_conj(sq), q)
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, rel)
-        return float(np.arccos(np.clip(rot[8], -1.0, 1.0)))
+        return quat_tilt(quat_mul(quat_conj(sq), q))
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``plug_pos`` (3), ``plug_quat`` (4): the connector's true pose (its frame at the
+        insertion tip); ``socket_pos`` (3), ``socket_quat`` (4): the socket mouth's pose;
+        ``tip_in_socket`` (3): the tip in the socket frame [m] (z < 0: inside the hole);
+        ``axis_error`` [rad]: the angle between the plug and socket axes. The in-hand offsets
+        drawn at reset are in :meth:`get_state` (``inhand``)."""
+        plug_pos, plug_quat = self._plug_pose(world)
+        socket_pos, socket_quat = self._socket_pose(world)
+        return {"plug_pos": plug_pos, "plug_quat": plug_quat, "socket_pos": socket_pos, "socket_quat": socket_quat,
+                "tip_in_socket": self._tip_in_socket(world), "axis_error": self._axis_error(world)}
 
     def evaluate(self, world: World) -> dict[str, Any]:
         tip = self._tip_in_socket(world)
@@ -210,7 +214,7 @@ class InsertionTask(Task):
             geoms_touching(world, world.model.geom(p).id, g) for p in world.names.pad_geoms for g in self._plug_geoms
         )
         return {
-            "success": bool(depth >= self.SUCCESS_DEPTH and lateral < 0.003),
+            "success": bool(depth >= self.SUCCESS_DEPTH and lateral < self.LATERAL_TOL),
             "insertion_depth": depth,
             "lateral_error": lateral,
             "axis_error": self._axis_error(world),
@@ -232,16 +236,16 @@ class InsertionTask(Task):
         the socket axis, given the plug's current pose in the hand (privileged)."""
         tcp_p, tcp_q = world.ee_pose()
         plug_p, plug_q = self._expert_plug_pose(world)
-        ip, iq = _pose_inv(tcp_p, tcp_q)
-        rel_p, rel_q = _pose_mul(ip, iq, plug_p, plug_q)  # plug in the hand frame
+        ip, iq = pose_inv(tcp_p, tcp_q)
+        rel_p, rel_q = pose_mul(ip, iq, plug_p, plug_q)  # plug in the hand frame
         _, squat = self._socket_pose(world)
         # Desired plug orientation: socket orientation, yaw as close as allowed to the current one.
         cur_yaw = quat_yaw(plug_q)
         syaw = quat_yaw(squat)
         yaw = self._nearest_insert_yaw(syaw, cur_yaw) if self.SYMMETRY else cur_yaw
         plug_goal_q = yaw_quat(yaw)
-        inv_rp, inv_rq = _pose_inv(rel_p, rel_q)
-        return _pose_mul(tip_goal, plug_goal_q, inv_rp, inv_rq)
+        inv_rp, inv_rq = pose_inv(rel_p, rel_q)
+        return pose_mul(tip_goal, plug_goal_q, inv_rp, inv_rq)
 
     def expert_action(self, world: World) -> np.ndarray:
         spos, _ = self._socket_pose(world)
@@ -254,9 +258,10 @@ class InsertionTask(Task):
 
         tcp_pos, _ = world.ee_pose()
         if phase == "align":
-            goal = spos + np.array([0.0, 0.0, 0.012])
+            goal = spos + np.array([0.0, 0.0, self.ALIGN_HEIGHT])
             act = towards(goal)
-            if np.linalg.norm(tip - np.array([0, 0, 0.012])) < 0.002 and self._axis_error(world, True) < 0.01:
+            aligned = np.linalg.norm(tip - np.array([0, 0, self.ALIGN_HEIGHT])) < self.ALIGN_TOL
+            if aligned and self._axis_error(world, True) < self.AXIS_TOL:
                 self._advance()
         elif phase == "approach":
             act = towards(spos + np.array([0.0, 0.0, 0.001]), speed=0.4)
@@ -274,9 +279,9 @@ class InsertionTask(Task):
                 xy = np.zeros(2)
             goal = spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH * 0.8])
             pos, quat = self._hand_goal(world, goal)
-            # Press at most 4 mm ahead of the measured pose (about 20 N with the default gains).
+            # Press at most PRESS_LEAD ahead of the measured pose.
             step = pos - tcp_pos
-            step[2] = max(step[2], -0.004)
+            step[2] = max(step[2], -self.PRESS_LEAD)
             act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
             if depth > self._best_depth + 0.0005:
                 self._best_depth = depth
@@ -301,8 +306,8 @@ class InsertionTask(Task):
         return {**super().get_state(), "search_t": self._search_t, "best_depth": self._best_depth,
                 "inhand": dict(self._inhand)}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._search_t = float(state["search_t"])
         self._best_depth = float(state["best_depth"])
         self._inhand = dict(state["inhand"])

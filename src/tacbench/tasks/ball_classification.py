@@ -157,6 +157,9 @@ class BallClassification(Task):
     # reference_indentation): hard balls read 1.0-1.12x, soft ones 1.65x or more.
     SOFT_RATIO = 1.35
     REST_Z, SPEED_TOL, OPEN_WIDTH = 0.030, 0.05, 0.06
+    # Expert: the hand at a waypoint, at the grasp (and the ball over its slot), at the place
+    # pose [m].
+    REACH_TOL, ALIGN_TOL, PLACE_TOL = 0.01, 0.004, 0.003
 
     # --- scene ------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:
@@ -203,7 +206,6 @@ class BallClassification(Task):
 
     def bind(self, world: World) -> None:
         m = world.model
-        self._world = world
         self._ball_joints = [m.joint(f"ball_{k}_joint").id for k in "ab"]
         self._ball_bodies = [m.body(f"ball_{k}").id for k in "ab"]
         self._ball_geoms = [m.geom(f"ball_{k}_geom").id for k in "ab"]
@@ -215,7 +217,7 @@ class BallClassification(Task):
         self._reference = 0.0
         self._reference = self.reference_indentation(world)
         self._props = {"classes": ["hard", "hard"], "timeconst": [self.HARD_TC[0]] * 2}
-        self._apply_props()
+        self._apply_props(world)
         self.reset_expert()
 
     # --- episode ----------------------------------------------------------------------------
@@ -234,18 +236,33 @@ class BallClassification(Task):
         for c in CLASSES:
             d.mocap_quat[self._bin_mocap[c]] = [1.0, 0.0, 0.0, 0.0]
         self._props = {"classes": classes, "timeconst": tcs}
-        self._apply_props()
+        self._apply_props(world)
         for joint, p in zip(self._ball_joints, xy):
             set_free_body(world, joint, [p[0], p[1], self.RADIUS], [1.0, 0.0, 0.0, 0.0])
         world.forward()
         self.reset_expert()
 
-    def _apply_props(self) -> None:
+    def _apply_props(self, world: World) -> None:
         """Write the hidden classes' compliance into the model (the only place they act)."""
-        m = self._world.model
+        m = world.model
         for pairs, tc in zip(self._pairs, self._props["timeconst"]):
             for pair in pairs:
                 m.pair_solref[pair] = [combined_timeconst(self._pad_tc, tc), 1.0]
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``ball_pos`` (2, 3): the balls' centres (ball A first); ``ball_class`` (2,): their
+        hidden classes ('soft' or 'hard'); ``ball_timeconst`` (2,): their compliance time
+        constants [s]; ``soft_bin_pos``, ``hard_bin_pos`` (3): the bins' centres;
+        ``reference_indentation`` [m]: the expert's calibration (a rigid ball's indentation on
+        these pads). The expert itself never reads the classes or the compliances."""
+        return {
+            "ball_pos": np.array([world.data.xpos[b] for b in self._ball_bodies]),
+            "ball_class": np.array(self._props["classes"]),
+            "ball_timeconst": np.array(self._props["timeconst"], dtype=float),
+            "soft_bin_pos": self._bin_pos(world, "soft"),
+            "hard_bin_pos": self._bin_pos(world, "hard"),
+            "reference_indentation": float(self._reference),
+        }
 
     # --- visible state ----------------------------------------------------------------------
     STATE_FIELDS = (("ball_a_pos", 3), ("ball_b_pos", 3), ("soft_bin_pos", 3), ("hard_bin_pos", 3))
@@ -332,7 +349,7 @@ class BallClassification(Task):
             return _REFERENCE_CACHE[key]
         world.reset_robot()
         self._props = {"classes": ["hard", "hard"], "timeconst": [0.0, 0.0]}
-        self._apply_props()
+        self._apply_props(world)
         set_free_body(world, self._ball_joints[0], [0.5, 0.0, self.RADIUS], [1.0, 0.0, 0.0, 0.0])
         set_free_body(world, self._ball_joints[1], [0.35, -0.15, self.RADIUS], [1.0, 0.0, 0.0, 0.0])
         world.forward()
@@ -367,21 +384,18 @@ class BallClassification(Task):
         tcp = world.ee_pose()[0]
         phase = self.expert_phase
 
-        def reached(pos, tol):
-            return np.linalg.norm(target - pos) < 1e-3 and np.linalg.norm(tcp - pos) < tol
-
         def hold(close):
             return pose_action(world, target.copy(), down, close=close)
 
         if phase == "reach":
             goal = np.array([ball[0], ball[1], self._grasp_z() + 0.07])
             act = pose_action(world, goal, down, close=False)
-            if reached(goal, 0.01) and world.gripper_width() > 0.07:
+            if self._reached(world, goal, self.REACH_TOL) and world.gripper_width() > 0.07:
                 self._advance()
         elif phase == "descend":
             goal = np.array([ball[0], ball[1], self._grasp_z()])
             act = pose_action(world, goal, down, close=False, speed=0.7)
-            if reached(goal, 0.004):
+            if self._reached(world, goal, self.ALIGN_TOL):
                 self._advance()
         elif phase == "squeeze":
             act = hold(close=True)
@@ -401,21 +415,22 @@ class BallClassification(Task):
         elif phase == "lift":
             goal = np.array([target[0], target[1], self.CARRY_Z])
             act = pose_action(world, goal, down, close=True)
-            if reached(goal, 0.01):
+            if self._reached(world, goal, self.REACH_TOL):
                 self._advance()
         elif phase == "transport":
             goal = np.array([*self._slot_xy(world), self.CARRY_Z])
             in_hand = tcp - ball
             goal[:2] += in_hand[:2]
             act = pose_action(world, goal, down, close=True)
-            if reached(goal, 0.004) and np.linalg.norm(ball[:2] + in_hand[:2] - goal[:2]) < 0.004:
+            if (self._reached(world, goal, self.ALIGN_TOL)
+                    and np.linalg.norm(ball[:2] + in_hand[:2] - goal[:2]) < self.ALIGN_TOL):
                 self._advance()
         elif phase == "place":
             # ball bottom 2 mm above the table (the open fingers fit inside the bin's walls)
             in_hand = tcp - ball
             goal = np.array([target[0], target[1], self.RADIUS + 0.002 + in_hand[2]])
             act = pose_action(world, goal, down, close=True, speed=0.8)
-            if reached(goal, 0.003):
+            if self._reached(world, goal, self.PLACE_TOL):
                 self._advance()
         elif phase == "release":
             act = hold(close=False)
@@ -426,7 +441,7 @@ class BallClassification(Task):
         elif phase == "raise":
             goal = np.array([target[0], target[1], self.CARRY_Z])
             act = pose_action(world, goal, down, close=False)
-            if reached(goal, 0.01):
+            if self._reached(world, goal, self.REACH_TOL):
                 if self._ball + 1 < len(self._ball_bodies):
                     self._ball += 1
                     self._goto("reach")
@@ -472,10 +487,10 @@ class BallClassification(Task):
             "placed": dict(self._placed),
         }
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._props = {"classes": list(state["props"]["classes"]), "timeconst": list(state["props"]["timeconst"])}
-        self._apply_props()
+        self._apply_props(world)
         self._ball = int(state["ball"])
         self._reading_sum = float(state["reading_sum"])
         self._readings = [float(r) for r in state["readings"]]

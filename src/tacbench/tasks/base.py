@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul, quat_to_rotvec
+from tacbench.sim.transforms import quat_conj, quat_mul, quat_to_rotvec, yaw_quat
 
 # The gripper pointing straight down with zero yaw (hand frame = Rx(pi) in the world).
 DOWN_QUAT = np.array([0.0, 1.0, 0.0, 0.0])
@@ -95,11 +95,38 @@ class Task:
         self._phase = self.EXPERT_PHASES.index(phase)
         self._counter = 0
 
+    # A goal counts as reached when the controller target is within this of it [m] (and the
+    # TCP within a tolerance of the phase's own).
+    TARGET_TOL: ClassVar[float] = 1e-3
+
+    def _reached(self, world: World, pos, tol: float) -> bool:
+        """Whether the controller target is within ``TARGET_TOL`` of ``pos`` and the TCP within
+        ``tol`` [m] of it: the hand has arrived, not only its target."""
+        target = world.data.mocap_pos[world.mocap_id]
+        tcp = world.data.site_xpos[world.tcp_id]
+        return bool(np.linalg.norm(target - pos) < self.TARGET_TOL and np.linalg.norm(tcp - pos) < tol)
+
+    # --- privileged state (the truth behind the observations) --------------------------------
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """What a privileged expert can see: the true poses of the task's objects (held and
+        occluded ones included) and the hidden quantities of the episode (friction, compliance,
+        a hidden object's place, ...), read from ``world``. A dict of named numpy arrays and
+        floats (copies: writing to them changes nothing), declared and documented by each task
+        in its own ``privileged_state``; positions [m] and quaternions (w, x, y, z) are in the
+        world frame unless the name says otherwise. Each task's expert documents which of these
+        it reads (some read none and find out by touch). For experts, tests and analysis, never
+        an observation: a policy sees ``visible_state``, the images and touch. The values drawn
+        at reset (in-hand offsets and the like) are in :meth:`get_state`; the task's MuJoCo
+        bodies, joints and geoms are public through their names in ``world.model``."""
+        raise NotImplementedError(f"task {self.name!r} declares no privileged state")
+
     # --- internal state (expert phase and the like); must round-trip exactly ----------------
     def get_state(self) -> dict[str, Any]:
         return {"phase": self._phase, "counter": self._counter} if self.EXPERT_PHASES else {}
 
-    def set_state(self, state: dict[str, Any]) -> None:
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        """Restore a :meth:`get_state` snapshot; ``world`` already holds the matching physics
+        state, and tasks that draw model parameters per episode write them back into it."""
         if not self.EXPERT_PHASES:
             if state:
                 raise ValueError(f"task {self.name!r} has no internal state, got keys {sorted(state)}")
@@ -110,22 +137,6 @@ class Task:
 
 # -------------------------------------------------------------------------------------------
 # Shared helpers
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw`` [rad] about world z."""
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-
-
-def quat_yaw(quat: np.ndarray) -> float:
-    """Yaw [rad] of the body x axis of ``quat`` projected on the world x-y plane."""
-    w, x, y, z = quat
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-
-
-def wrap_quarter_turn(angle: float) -> float:
-    """Map an angle to [-pi/4, pi/4) modulo pi/2 (square symmetry)."""
-    return float((angle + np.pi / 4) % (np.pi / 2) - np.pi / 4)
 
 
 def gripper_down_quat(yaw: float) -> np.ndarray:

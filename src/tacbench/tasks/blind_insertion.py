@@ -8,7 +8,8 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.tasks.base import pose_action, yaw_quat
+from tacbench.sim.transforms import yaw_quat
+from tacbench.tasks.base import pose_action
 from tacbench.tasks.peg_insertion import PegInsertion
 from tacbench.tasks.registry import register_task
 
@@ -124,7 +125,6 @@ class BlindInsertion(PegInsertion):
         depth = spos[2] - tip_w[2]  # below the plate surface; the plate is flat, so this is known
         phase = self.expert_phase
         tcp_pos, _ = world.ee_pose()
-        press = 0.004  # target leads the hand downwards by this much while in contact [m]
 
         def goal_action(tip_goal, speed=1.0, max_down=None):
             pos, quat = self._hand_goal(world, tip_goal)
@@ -134,11 +134,12 @@ class BlindInsertion(PegInsertion):
             return pose_action(world, pos, quat, close=True, speed=speed)
 
         if phase == "align":
-            act = goal_action(self._prior + [0.0, 0.0, 0.012])
-            if np.linalg.norm(tip_w - (self._prior + [0.0, 0.0, 0.012])) < 0.002 and self._axis_error(world, True) < 0.01:
+            act = goal_action(self._prior + [0.0, 0.0, self.ALIGN_HEIGHT])
+            aligned = np.linalg.norm(tip_w - (self._prior + [0.0, 0.0, self.ALIGN_HEIGHT])) < self.ALIGN_TOL
+            if aligned and self._axis_error(world, True) < self.AXIS_TOL:
                 self._advance()
         elif phase == "approach":
-            act = goal_action(self._prior - [0.0, 0.0, 0.01], speed=0.4, max_down=press)
+            act = goal_action(self._prior - [0.0, 0.0, 0.01], speed=0.4, max_down=self.PRESS_LEAD)
             self._counter += 1
             if depth > -0.0005 or self._counter > 40:
                 self._advance()
@@ -160,7 +161,7 @@ class BlindInsertion(PegInsertion):
             # Past the chamfer the walls guide the peg: stop following (it would oscillate).
             lag = (tcp_pos - world.data.mocap_pos[world.mocap_id])[:2]
             xy = tip_w[:2] + (3.0 * lag if depth < self.CHAMFER else 0.0)
-            act = goal_action(np.array([xy[0], xy[1], spos[2] - 0.016]), speed=0.4, max_down=press)
+            act = goal_action(np.array([xy[0], xy[1], spos[2] - 0.016]), speed=0.4, max_down=self.PRESS_LEAD)
             self._counter = self._counter + 1 if depth < 0.0005 else 0
             if depth >= self.SUCCESS_DEPTH + 0.002:
                 self._advance()
@@ -174,7 +175,7 @@ class BlindInsertion(PegInsertion):
     def get_state(self) -> dict[str, Any]:
         return {**super().get_state(), "prior": self._prior.copy()}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._prior = np.array(state["prior"], dtype=float)
 

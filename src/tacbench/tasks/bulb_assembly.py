@@ -8,22 +8,10 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_mul, rotvec_to_quat
+from tacbench.sim.transforms import quat_mul, quat_to_mat, rotvec_to_quat, yaw_quat
 from tacbench.tasks._insertion import InsertionTask
-from tacbench.tasks.base import (
-    geoms_touching,
-    gripper_down_quat,
-    place_in_grasp,
-    pose_action,
-    yaw_quat,
-)
+from tacbench.tasks.base import geoms_touching, gripper_down_quat, place_in_grasp, pose_action
 from tacbench.tasks.registry import register_task
-
-
-def _rot(quat: np.ndarray) -> np.ndarray:
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
-    return mat.reshape(3, 3)
 
 
 @register_task
@@ -125,10 +113,11 @@ class BulbAssembly(InsertionTask):
     SOCKET_YAW = (-np.pi, np.pi)
     START_OFFSET_XY = 0.02
     START_HEIGHT = (0.03, 0.06)
-    HAND_YAW: ClassVar[float] = 0.3
     # Expert.
     ALIGN_HEIGHT: ClassVar[float] = 0.008
-    PRESS_LEAD: ClassVar[float] = 0.004
+    ALIGN_LATERAL_TOL: ClassVar[float] = 0.0004  # base on the bore axis before pressing [m]
+    AXIS_TOL = 0.008
+    ALIGN_STEPS: ClassVar[int] = 60  # press anyway after this many steps of aligning
     SEAT_STEPS: ClassVar[int] = 3
     RELEASE_STEPS: ClassVar[int] = 8
 
@@ -242,14 +231,14 @@ class BulbAssembly(InsertionTask):
         axis = np.array([np.cos(tilt_dir), np.sin(tilt_dir), 0.0])
         rel_q = quat_mul(rotvec_to_quat(tilt * axis), np.array([0.0, 1.0, 0.0, 0.0]))
         centre = np.array([cx, 0.0, cz])
-        tip_in_hand = centre + _rot(rel_q) @ np.array([0.0, 0.0, -self.GLASS_Z])
+        tip_in_hand = centre + quat_to_mat(rel_q) @ np.array([0.0, 0.0, -self.GLASS_Z])
         hand_q = gripper_down_quat(hand_yaw)
         tip_goal = np.array([sx + off[0], sy + off[1], self.SOCKET_TOP + height])
-        world.solve_ik(tip_goal - _rot(hand_q) @ tip_in_hand, hand_q)
+        world.solve_ik(tip_goal - quat_to_mat(hand_q) @ tip_in_hand, hand_q)
 
         tcp_pos, tcp_quat = world.ee_pose()
-        place_in_grasp(world, self._plug_joint, tcp_pos + _rot(tcp_quat) @ tip_in_hand, quat_mul(tcp_quat, rel_q),
-                       self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
+        place_in_grasp(world, self._plug_joint, tcp_pos + quat_to_mat(tcp_quat) @ tip_in_hand,
+                       quat_mul(tcp_quat, rel_q), self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"x": float(cx), "gap": float(gap), "z": float(cz), "tilt": float(tilt),
                         "tilt_dir": float(tilt_dir)}
@@ -310,9 +299,10 @@ class BulbAssembly(InsertionTask):
                 pos[:2] += (d.mocap_pos[world.mocap_id] - tcp_pos)[:2]
             act = pose_action(world, pos, quat, close=True)
             self._counter += 1
-            close_enough = (np.linalg.norm(tip[:2]) < 0.0004 and abs(tip[2] - self.ALIGN_HEIGHT) < 0.002
-                            and self._axis_error(world, True) < 0.008)
-            if close_enough or self._counter > 60:
+            close_enough = (np.linalg.norm(tip[:2]) < self.ALIGN_LATERAL_TOL
+                            and abs(tip[2] - self.ALIGN_HEIGHT) < self.ALIGN_TOL
+                            and self._axis_error(world, True) < self.AXIS_TOL)
+            if close_enough or self._counter > self.ALIGN_STEPS:
                 self._advance()
         elif phase in ("insert", "search", "seat"):
             if phase == "search":
@@ -363,6 +353,6 @@ class BulbAssembly(InsertionTask):
     def get_state(self) -> dict[str, Any]:
         return {**super().get_state(), "seat_t": self._seat_t}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._seat_t = int(state["seat_t"])

@@ -8,40 +8,12 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    place_in_grasp,
-    pose_action,
-    quat_yaw,
-    yaw_quat,
-)
+from tacbench.sim.transforms import pose_inv, pose_mul, quat_mul, quat_tilt, quat_yaw, wrap_angle, yaw_quat
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, place_in_grasp, pose_action
 from tacbench.tasks.registry import register_task
 
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
 _CYL = mujoco.mjtGeom.mjGEOM_CYLINDER
-
-
-def _rot(q: np.ndarray) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, q)
-    return m.reshape(3, 3)
-
-
-def _pose_mul(pa, qa, pb, qb):
-    """(pa, qa) * (pb, qb) for rigid transforms (position [m], quaternion w, x, y, z)."""
-    return pa + _rot(qa) @ pb, quat_mul(qa, qb)
-
-
-def _pose_inv(p, q):
-    return -_rot(q).T @ p, quat_conj(q)
-
-
-def _wrap(angle: float, period: float) -> float:
-    """``angle`` mapped to [-period/2, period/2)."""
-    return float((angle + period / 2) % period - period / 2)
 
 
 @register_task
@@ -143,6 +115,10 @@ class GearsAssembly(Task):
     SEAT_TOL, AXIS_TOL, TILT_TOL = 0.001, 0.001, 0.05
     # Expert
     WIGGLE = 0.04
+    # Tolerances before going down: gear axis to shaft axis and height to the goal [m], phase
+    # error [rad]; the phase error below which a gear at the seat counts as settled [rad].
+    ALIGN_LATERAL_TOL, ALIGN_HEIGHT_TOL, PHASE_TOL = 0.001, 0.002, 0.01
+    SETTLED_PHASE_TOL = 0.05
     # Added to the expert's phase target [rad]: 0 for the real expert; tests set half a pitch to
     # show that a gear out of phase does not seat.
     phase_bias: float = 0.0
@@ -277,7 +253,7 @@ class GearsAssembly(Task):
         # Gear in the hand frame: hand z points down, so the gear's up axis is -z of the hand.
         rel_q = quat_mul(np.array([0.0, 1.0, 0.0, 0.0]), yaw_quat(-gear_yaw_in_hand))
         rel_p = np.array([inhand_x, 0.0, grasp_z])
-        pos, quat = _pose_mul(tcp_pos, tcp_quat, rel_p, rel_q)
+        pos, quat = pose_mul(tcp_pos, tcp_quat, rel_p, rel_q)
         place_in_grasp(world, self._gear_joint, pos, quat, self.HUB_R, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"grasp_z": float(grasp_z), "x": float(inhand_x), "yaw": float(gear_yaw_in_hand)}
@@ -297,6 +273,17 @@ class GearsAssembly(Task):
     def neighbour_angle(self, world: World) -> float:
         return float(world.data.qpos[self._hinge_qpos])
 
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``gear_pos`` (3), ``gear_quat`` (4): the held gear's true pose (origin at the bottom
+        of its boss, on the bore axis); ``seat_pos`` (3): where that origin goes when seated;
+        ``base_yaw`` [rad]: the direction of the neighbour; ``neighbour_angle`` [rad]: the
+        neighbour's hinge angle; ``phase_error`` [rad]: :meth:`phase_error`. The in-hand grip
+        drawn at reset is in :meth:`get_state` (``inhand``)."""
+        gear_pos, gear_quat = self._gear_pose(world)
+        seat_pos, base_yaw = self._seat(world)
+        return {"gear_pos": gear_pos, "gear_quat": gear_quat, "seat_pos": seat_pos, "base_yaw": base_yaw,
+                "neighbour_angle": self.neighbour_angle(world), "phase_error": self.phase_error(world)}
+
     STATE_FIELDS = (("seat_pos", 3), ("base_yaw", 2), ("neighbour_angle", 2))
 
     def visible_state(self, world: World) -> np.ndarray:
@@ -312,10 +299,7 @@ class GearsAssembly(Task):
         _, q = self._gear_pose(world)
         _, byaw = self._seat(world)
         th = quat_yaw(q) - byaw + self.neighbour_angle(world) - np.pi - np.pi / self.TEETH
-        return _wrap(th, self.tooth_pitch)
-
-    def _tilt(self, q: np.ndarray) -> float:
-        return float(np.arccos(np.clip(_rot(q)[2, 2], -1.0, 1.0)))
+        return wrap_angle(th, self.tooth_pitch)
 
     # --- evaluation -------------------------------------------------------------------------
     def evaluate(self, world: World) -> dict[str, Any]:
@@ -323,7 +307,7 @@ class GearsAssembly(Task):
         seat, _ = self._seat(world)
         height = float(pos[2] - seat[2])
         lateral = float(np.linalg.norm(pos[:2] - seat[:2]))
-        tilt = self._tilt(q)
+        tilt = quat_tilt(q)
         phase = self.phase_error(world)
         seated = height < self.SEAT_TOL and lateral < self.AXIS_TOL and tilt < self.TILT_TOL
         meshed = abs(phase) < np.pi / (2 * self.TEETH)  # a quarter pitch
@@ -356,10 +340,10 @@ class GearsAssembly(Task):
         ``yaw_goal``, given the gear's current pose in the hand (privileged)."""
         tcp_p, tcp_q = world.ee_pose()
         gp, gq = self._gear_pose(world)
-        ip, iq = _pose_inv(tcp_p, tcp_q)
-        rel_p, rel_q = _pose_mul(ip, iq, gp, gq)
-        inv_p, inv_q = _pose_inv(rel_p, rel_q)
-        return _pose_mul(gear_goal, yaw_quat(yaw_goal), inv_p, inv_q)
+        ip, iq = pose_inv(tcp_p, tcp_q)
+        rel_p, rel_q = pose_mul(ip, iq, gp, gq)
+        inv_p, inv_q = pose_inv(rel_p, rel_q)
+        return pose_mul(gear_goal, yaw_quat(yaw_goal), inv_p, inv_q)
 
     def expert_action(self, world: World) -> np.ndarray:
         seat, _ = self._seat(world)
@@ -367,7 +351,7 @@ class GearsAssembly(Task):
         height = gp[2] - seat[2]
         lateral = float(np.linalg.norm(gp[:2] - seat[:2]))
         err = self.phase_error(world) - self.phase_bias
-        err = _wrap(err, self.tooth_pitch)
+        err = wrap_angle(err, self.tooth_pitch)
         yaw_goal = quat_yaw(gq) - err
         tcp_pos, _ = world.ee_pose()
         d = world.data
@@ -378,13 +362,14 @@ class GearsAssembly(Task):
             goal = seat + np.array([0.0, 0.0, self.SHAFT_ABOVE_COLLAR + 0.006])
             pos, quat = self._hand_goal(world, goal, yaw_goal)
             act = pose_action(world, pos, quat, close=True)
-            if lateral < 0.001 and abs(height - goal[2] + seat[2]) < 0.002 and abs(err) < 0.01:
+            if (lateral < self.ALIGN_LATERAL_TOL and abs(height - goal[2] + seat[2]) < self.ALIGN_HEIGHT_TOL
+                    and abs(err) < self.PHASE_TOL):
                 self._advance()
         elif phase == "descend":
             goal = seat + np.array([0.0, 0.0, mesh_height + 0.002])
             pos, quat = self._hand_goal(world, goal, yaw_goal)
             act = pose_action(world, pos, quat, close=True, speed=0.4)
-            if height < mesh_height + 0.003 and abs(err) < 0.01:
+            if height < mesh_height + 0.003 and abs(err) < self.PHASE_TOL:
                 self._advance()
         elif phase == "insert":
             # Stall detection: a wiggle of the hand's yaw once the gear stops going down.
@@ -402,7 +387,7 @@ class GearsAssembly(Task):
             step = pos - tcp_pos
             step[2] = max(step[2], -0.004)
             act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
-            if height < 0.5 * self.SEAT_TOL and abs(self.phase_error(world)) < 0.05:
+            if height < 0.5 * self.SEAT_TOL and abs(self.phase_error(world)) < self.SETTLED_PHASE_TOL:
                 self._settled += 1
             else:
                 self._settled = 0
@@ -431,8 +416,8 @@ class GearsAssembly(Task):
         return {**super().get_state(), "best_height": self._best_height, "wiggle_t": self._wiggle_t,
                 "settled": self._settled, "inhand": dict(self._inhand)}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._best_height = float(state["best_height"])
         self._wiggle_t = float(state["wiggle_t"])
         self._settled = int(state["settled"])

@@ -8,14 +8,8 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.tasks.base import (
-    Task,
-    gripper_down_quat,
-    is_grasped,
-    pose_action,
-    set_free_body,
-    yaw_quat,
-)
+from tacbench.sim.transforms import yaw_quat
+from tacbench.tasks.base import Task, gripper_down_quat, is_grasped, pose_action, set_free_body
 from tacbench.tasks.registry import register_task
 
 
@@ -96,6 +90,9 @@ class ObjectSearch(Task):
     FEEL_DEPTH = 1e-5  # [m]
     # The slow second touch: speed [m per step], longest try [steps], largest plausible shift [m].
     PROBE_SPEED, PROBE_STEPS, PROBE_GATE = 0.0025, 12, 0.03
+    # The hand at a waypoint at the safe height or after the lift, at the working height, over
+    # the estimate [m]; its orientation [rad].
+    MOVE_TOL, WORK_TOL, OVER_TOL, ORIENT_TOL = 0.005, 0.003, 0.004, 0.03
 
     # --- scene ------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:
@@ -161,6 +158,11 @@ class ObjectSearch(Task):
         set_free_body(world, self._obj_joint, [xy[0], xy[1], self.HEIGHT / 2], yaw_quat(0.0))
         world.forward()
         self.reset_expert()
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``object_pos`` (3): the hidden cylinder's centre, which the expert never reads (it
+        finds the cylinder by touch)."""
+        return {"object_pos": self._object_pos(world)}
 
     # --- visible state ----------------------------------------------------------------------
     STATE_FIELDS = (("screen_pos", 3),)
@@ -238,11 +240,8 @@ class ObjectSearch(Task):
         quat = gripper_down_quat(self.SWEEP_YAW)  # the cylinder is round: one yaw for all
         phase = self.expert_phase
 
-        def reached(pos, tol):
-            return np.linalg.norm(target - pos) < 1e-3 and np.linalg.norm(tcp - pos) < tol
-
-        def aligned(quat, tol=0.03):
-            return abs(float(np.dot(quat, tcp_q))) > np.cos(tol / 2)
+        def aligned(quat):
+            return abs(float(np.dot(quat, tcp_q))) > np.cos(self.ORIENT_TOL / 2)
 
         def at(xy, z):
             return np.array([xy[0], xy[1], z])
@@ -250,7 +249,7 @@ class ObjectSearch(Task):
         if phase == "approach":
             goal = at(self._path_point(self._sweep_s), self._z_safe)
             act = pose_action(world, goal, quat, close=True)
-            if reached(goal, 0.005) and aligned(quat):
+            if self._reached(world, goal, self.MOVE_TOL) and aligned(quat):
                 self._advance()
         elif phase == "lower":
             goal = at(self._path_point(self._sweep_s), self._z_work)
@@ -258,7 +257,7 @@ class ObjectSearch(Task):
             felt = self._estimate_from_contact(world)
             if felt is not None:
                 self._touch(*felt)
-            elif reached(goal, 0.003):
+            elif self._reached(world, goal, self.WORK_TOL):
                 self._advance()
         elif phase == "sweep":
             felt = self._estimate_from_contact(world)
@@ -297,17 +296,17 @@ class ObjectSearch(Task):
         elif phase == "rise":
             goal = np.array([target[0], target[1], self._z_safe])
             act = pose_action(world, goal, quat, close=True)
-            if reached(goal, 0.005):
+            if self._reached(world, goal, self.MOVE_TOL):
                 self._advance()
         elif phase == "over":
             goal = at(self._estimate, self._z_safe)
             act = pose_action(world, goal, quat, close=False)
-            if reached(goal, 0.004) and aligned(quat) and world.gripper_width() > 0.075:
+            if self._reached(world, goal, self.OVER_TOL) and aligned(quat) and world.gripper_width() > 0.075:
                 self._advance()
         elif phase == "descend":
             goal = at(self._estimate, self._z_work)
             act = pose_action(world, goal, quat, close=False, speed=0.6)
-            if reached(goal, 0.003):
+            if self._reached(world, goal, self.WORK_TOL):
                 self._advance()
         elif phase == "grasp":
             act = pose_action(world, target, quat, close=True)
@@ -322,14 +321,14 @@ class ObjectSearch(Task):
         elif phase == "lift":
             goal = np.array([target[0], target[1], self._z_work + self.LIFT])
             act = pose_action(world, goal, quat, close=True, speed=0.5)
-            if reached(goal, 0.005):
+            if self._reached(world, goal, self.MOVE_TOL):
                 self._advance()
         elif phase == "hold":
             act = pose_action(world, target, quat, close=True)
         else:  # retreat: straight up, then start the sweep again
             goal = np.array([target[0], target[1], self._z_safe])
             act = pose_action(world, goal, quat, close=True)
-            if reached(goal, 0.005):
+            if self._reached(world, goal, self.MOVE_TOL):
                 self._goto("approach")
         return act
 
@@ -349,8 +348,8 @@ class ObjectSearch(Task):
         return {**super().get_state(), "sweep_s": self._sweep_s, "estimate": self._estimate.copy(),
                 "normal": self._normal.copy(), "retries": self._retries}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._sweep_s = float(state["sweep_s"])
         self._estimate = np.array(state["estimate"], dtype=float)
         self._normal = np.array(state["normal"], dtype=float)

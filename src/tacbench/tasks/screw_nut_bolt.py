@@ -8,28 +8,25 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul, quat_to_rotvec, rotvec_to_quat
-from tacbench.tasks._insertion import _pose_inv, _pose_mul
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    place_in_grasp,
-    pose_action,
+from tacbench.sim.transforms import (
+    pose_inv,
+    pose_mul,
+    quat_conj,
+    quat_mul,
+    quat_tilt,
+    quat_to_rotvec,
     quat_yaw,
+    rotvec_to_quat,
+    wrap_angle,
     yaw_quat,
 )
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, place_in_grasp, pose_action
 from tacbench.tasks.registry import register_task
 
 _CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
 _SPHERE = mujoco.mjtGeom.mjGEOM_SPHERE
 _CYLINDER = mujoco.mjtGeom.mjGEOM_CYLINDER
-
-
-def _wrap(angle: float) -> float:
-    """Angle mapped to [-pi, pi)."""
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 @register_task
@@ -135,6 +132,7 @@ class ScrewNutBolt(Task):
     # Reset ranges.
     BOLT_X: ClassVar[tuple[float, float]] = (0.46, 0.58)
     BOLT_Y: ClassVar[tuple[float, float]] = (-0.10, 0.10)
+    BOLT_YAW: ClassVar[tuple[float, float]] = (-np.pi, np.pi)
     HAND_YAW: ClassVar[tuple[float, float]] = (-0.5, 0.5)
     INHAND_X: ClassVar[tuple[float, float]] = (-0.002, 0.002)
     INHAND_Z: ClassVar[tuple[float, float]] = (0.0, 0.006)  # nut centre below the pad centre
@@ -157,6 +155,10 @@ class ScrewNutBolt(Task):
     PRESS: ClassVar[float] = 0.0015  # target lead below the measured pose while turning [m]
     GRASP_Z: ClassVar[float] = 0.004  # regrasp with the nut centre this far below the TCP
     HOVER: ClassVar[float] = 0.012  # nut centre above the engagement height before descending
+    # Aligned before descending: nut centre to the hover point [m], off the bolt axis [m], tilt
+    # [rad]; back over the nut before a regrasp: hand yaw [rad] and position [m].
+    ALIGN_TOL, ALIGN_LATERAL_TOL, ALIGN_TILT_TOL = 0.0015, 0.0001, 0.01
+    RETURN_YAW_TOL, RETURN_TOL = 0.01, 0.0004
 
     # --- geometry ---------------------------------------------------------------------------
     @property
@@ -247,7 +249,7 @@ class ScrewNutBolt(Task):
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
         d = world.data
         bx, by = rng.uniform(*self.BOLT_X), rng.uniform(*self.BOLT_Y)
-        byaw = rng.uniform(-np.pi, np.pi)
+        byaw = rng.uniform(*self.BOLT_YAW)
         d.mocap_pos[self._bolt_mocap] = [bx, by, 0.0]
         d.mocap_quat[self._bolt_mocap] = yaw_quat(byaw)
         hand_yaw = rng.uniform(*self.HAND_YAW)
@@ -261,7 +263,7 @@ class ScrewNutBolt(Task):
         world.solve_ik(nut_start + np.array([0.0, 0.0, inhand_z]), gripper_down_quat(hand_yaw))
         tcp_pos, tcp_quat = world.ee_pose()
         rel_q = quat_mul(rotvec_to_quat(np.array([0.0, tilt, 0.0])), np.array([0.0, 1.0, 0.0, 0.0]))
-        pos, quat = _pose_mul(tcp_pos, tcp_quat, np.array([inhand_x, 0.0, inhand_z]), rel_q)
+        pos, quat = pose_mul(tcp_pos, tcp_quat, np.array([inhand_x, 0.0, inhand_z]), rel_q)
         place_in_grasp(world, self._nut_joint, pos, quat, self.NUT_AF / 2, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"x": float(inhand_x), "z": float(inhand_z), "tilt": float(tilt)}
@@ -275,6 +277,18 @@ class ScrewNutBolt(Task):
         d = world.data
         return d.mocap_pos[self._bolt_mocap].copy(), d.mocap_quat[self._bolt_mocap].copy()
 
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``nut_pos`` (3), ``nut_quat`` (4): the held nut's true pose (origin at its centre);
+        ``bolt_pos`` (3), ``bolt_quat`` (4): the bolt's pose (origin on the table on its axis,
+        yaw = the thread start's angle); ``nut_in_bolt`` (3): the nut centre in the bolt frame
+        [m]; ``tilt`` [rad]: the nut axis's angle from the bolt axis. The in-hand grip drawn at
+        reset is in :meth:`get_state` (``inhand``)."""
+        nut_pos, nut_quat = self._nut_pose(world)
+        bolt_pos, bolt_quat = self._bolt_pose(world)
+        rel, tilt = self._nut_in_bolt(world)
+        return {"nut_pos": nut_pos, "nut_quat": nut_quat, "bolt_pos": bolt_pos, "bolt_quat": bolt_quat,
+                "nut_in_bolt": rel, "tilt": tilt}
+
     STATE_FIELDS = (("bolt_pos", 3), ("bolt_yaw", 2))
 
     def visible_state(self, world: World) -> np.ndarray:
@@ -286,11 +300,9 @@ class ScrewNutBolt(Task):
         """Nut centre in the bolt frame [m] and the nut's tilt from the bolt axis [rad]."""
         p, q = self._nut_pose(world)
         bp, bq = self._bolt_pose(world)
-        ip, iq = _pose_inv(bp, bq)
-        rel_p, rel_q = _pose_mul(ip, iq, p, q)
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, rel_q)
-        return rel_p, float(np.arccos(np.clip(rot[8], -1.0, 1.0)))
+        ip, iq = pose_inv(bp, bq)
+        rel_p, rel_q = pose_mul(ip, iq, p, q)
+        return rel_p, quat_tilt(rel_q)
 
     def evaluate(self, world: World) -> dict[str, Any]:
         rel, tilt = self._nut_in_bolt(world)
@@ -326,14 +338,14 @@ class ScrewNutBolt(Task):
         between the fingers."""
         tcp_p, tcp_q = world.ee_pose()
         p, q = self._nut_pose(world)
-        ip, iq = _pose_inv(tcp_p, tcp_q)
-        rel_p, rel_q = _pose_mul(ip, iq, p, q)
+        ip, iq = pose_inv(tcp_p, tcp_q)
+        rel_p, rel_q = pose_mul(ip, iq, p, q)
         if centre:
             # The two fingers are driven independently, so while the bolt holds the nut the hand
             # can drift along the closing axis (hand y), both pads still squeezing; re-centre.
             rel_p[1] = 0.0
-        inv_p, inv_q = _pose_inv(rel_p, rel_q)
-        return _pose_mul(nut_goal, yaw_quat(nut_yaw), inv_p, inv_q)
+        inv_p, inv_q = pose_inv(rel_p, rel_q)
+        return pose_mul(nut_goal, yaw_quat(nut_yaw), inv_p, inv_q)
 
     def _grasp_yaw(self, nut_yaw: float) -> float:
         """The hand yaw that closes the pads on two flats: nut yaw + k * 60 degrees, the largest
@@ -360,7 +372,8 @@ class ScrewNutBolt(Task):
             goal = np.array([axis[0], axis[1], z_eng + self.HOVER])
             pos, quat = self._hand_goal(world, goal, nut_yaw)
             act = pose_action(world, pos, quat, close=True)
-            if np.linalg.norm(nut_p - goal) < 0.0015 and lateral < 0.0001 and tilt < 0.01:
+            if (np.linalg.norm(nut_p - goal) < self.ALIGN_TOL and lateral < self.ALIGN_LATERAL_TOL
+                    and tilt < self.ALIGN_TILT_TOL):
                 self._advance()
         elif phase == "descend":
             goal = np.array([axis[0], axis[1], nut_p[2] - self.PRESS])
@@ -377,7 +390,7 @@ class ScrewNutBolt(Task):
             hand_yaw, target_yaw = quat_yaw(tcp_quat), quat_yaw(hold_quat)
             hand_goal_yaw = max(target_yaw - self.TURN_RATE, self.YAW_LOW)
             goal = np.array([axis[0], axis[1], nut_p[2] - self.PRESS])
-            pos, quat = self._hand_goal(world, goal, nut_yaw + _wrap(hand_goal_yaw - hand_yaw), centre=True)
+            pos, quat = self._hand_goal(world, goal, nut_yaw + wrap_angle(hand_goal_yaw - hand_yaw), centre=True)
             # While the wrist turns, the arm lags in tilt by a degree or two; lead the target by
             # the current tilt error (the yaw lag is handled above) so the nut stays square.
             lag = quat_to_rotvec(quat_mul(hold_quat, quat_conj(tcp_quat)))
@@ -402,8 +415,8 @@ class ScrewNutBolt(Task):
             # (an off-centre hand lets one pad strike the nut first).
             lead = np.clip(hold_pos - tcp_pos, -0.003, 0.003)
             act = pose_action(world, goal + lead, gripper_down_quat(step_yaw), close=False)
-            yaw_err = abs(_wrap(quat_yaw(tcp_quat) - yaw))
-            if yaw_err < 0.01 and np.linalg.norm(tcp_pos - goal) < 0.0004:
+            yaw_err = abs(wrap_angle(quat_yaw(tcp_quat) - yaw))
+            if yaw_err < self.RETURN_YAW_TOL and np.linalg.norm(tcp_pos - goal) < self.RETURN_TOL:
                 self._advance()
         elif phase == "regrasp":
             act = pose_action(world, hold_pos, hold_quat, close=True)
@@ -425,7 +438,7 @@ class ScrewNutBolt(Task):
     def get_state(self) -> dict[str, Any]:
         return {**super().get_state(), "last_z": self._last_z, "inhand": dict(self._inhand)}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._last_z = float(state["last_z"])
         self._inhand = dict(state["inhand"])

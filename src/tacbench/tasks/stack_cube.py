@@ -8,17 +8,8 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    is_grasped,
-    pose_action,
-    quat_yaw,
-    set_free_body,
-    wrap_quarter_turn,
-    yaw_quat,
-)
+from tacbench.sim.transforms import quat_yaw, wrap_angle, yaw_quat
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, is_grasped, pose_action, set_free_body
 from tacbench.tasks.registry import register_task
 
 
@@ -61,8 +52,12 @@ class StackCube(Task):
     MASS_PICK, MASS_BASE = 0.06, 0.15
     X_RANGE, Y_RANGE = (0.42, 0.58), (-0.15, 0.15)
     MIN_SEPARATION = 0.09
+    YAW_RANGE = (-np.pi / 4, np.pi / 4)
     HEIGHT_TOL, XY_TOL, SPEED_TOL = 0.005, 0.010, 0.05
     LIFT_CLEARANCE = 0.05  # red bottom above green top while transporting [m]
+    # Expert: the hand at a waypoint, at the grasp (and the red cube over the green one), at the
+    # place pose [m].
+    REACH_TOL, ALIGN_TOL, PLACE_TOL = 0.01, 0.004, 0.003
 
     def build(self, spec: mujoco.MjSpec) -> None:
         for name, rgba, mass, x in (
@@ -93,11 +88,18 @@ class StackCube(Task):
             xy = rng.uniform([self.X_RANGE[0], self.Y_RANGE[0]], [self.X_RANGE[1], self.Y_RANGE[1]], size=(2, 2))
             if np.linalg.norm(xy[0] - xy[1]) >= self.MIN_SEPARATION:
                 break
-        yaws = rng.uniform(-np.pi / 4, np.pi / 4, size=2)
+        yaws = rng.uniform(*self.YAW_RANGE, size=2)
         for joint, p, yaw in ((self._pick_joint, xy[0], yaws[0]), (self._base_joint, xy[1], yaws[1])):
             set_free_body(world, joint, [p[0], p[1], self.HALF], yaw_quat(yaw))
         world.forward()
         self.reset_expert()
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``pick_pos`` (3), ``pick_quat`` (4): the red cube's pose; ``base_pos`` (3),
+        ``base_quat`` (4): the green cube's (centres). Their masses are in the model."""
+        d = world.data
+        return {"pick_pos": d.xpos[self._pick_body].copy(), "pick_quat": d.xquat[self._pick_body].copy(),
+                "base_pos": d.xpos[self._base_body].copy(), "base_quat": d.xquat[self._base_body].copy()}
 
     # --- visible state ----------------------------------------------------------------------
     STATE_FIELDS = (("pick_pos", 3), ("pick_yaw", 2), ("base_pos", 3), ("base_yaw", 2))
@@ -152,23 +154,20 @@ class StackCube(Task):
         target = d.mocap_pos[world.mocap_id]
         pick_yaw = quat_yaw(d.xquat[self._pick_body])
         base_yaw = quat_yaw(d.xquat[self._base_body])
-        grasp_yaw = wrap_quarter_turn(pick_yaw)
+        grasp_yaw = wrap_angle(pick_yaw, np.pi / 2)  # a cube looks the same every quarter turn
         phase = self.expert_phase
         carry_z = base[2] + self.HALF + self.LIFT_CLEARANCE + self.HALF
-        place_yaw = grasp_yaw + wrap_quarter_turn(base_yaw - pick_yaw)
-
-        def reached(pos, tol):
-            return np.linalg.norm(target - pos) < 1e-3 and np.linalg.norm(world.ee_pose()[0] - pos) < tol
+        place_yaw = grasp_yaw + wrap_angle(base_yaw - pick_yaw, np.pi / 2)
 
         if phase == "reach":
             goal = np.array([pick[0], pick[1], pick[2] + 0.08])
             act = pose_action(world, goal, gripper_down_quat(grasp_yaw), close=False)
-            if reached(goal, 0.01):
+            if self._reached(world, goal, self.REACH_TOL):
                 self._advance()
         elif phase == "descend":
             goal = np.array([pick[0], pick[1], pick[2] + 0.003])
             act = pose_action(world, goal, gripper_down_quat(grasp_yaw), close=False, speed=0.7)
-            if reached(goal, 0.004):
+            if self._reached(world, goal, self.ALIGN_TOL):
                 self._advance()
         elif phase == "grasp":
             act = pose_action(world, target.copy(), d.mocap_quat[world.mocap_id].copy(), close=True)
@@ -178,20 +177,20 @@ class StackCube(Task):
         elif phase == "lift":
             goal = np.array([target[0], target[1], carry_z])
             act = pose_action(world, goal, d.mocap_quat[world.mocap_id].copy(), close=True)
-            if reached(goal, 0.01):
+            if self._reached(world, goal, self.REACH_TOL):
                 self._advance()
         elif phase == "transport":
             in_hand = world.ee_pose()[0] - pick
             goal = np.array([base[0] + in_hand[0], base[1] + in_hand[1], carry_z])
             act = pose_action(world, goal, gripper_down_quat(place_yaw), close=True)
-            if reached(goal, 0.004) and np.linalg.norm((pick - base)[:2]) < 0.004:
+            if self._reached(world, goal, self.ALIGN_TOL) and np.linalg.norm((pick - base)[:2]) < self.ALIGN_TOL:
                 self._advance()
         elif phase == "lower":
             # The TCP is at the cube centre height, so aim the cube centre 2 mm above resting.
             in_hand = world.ee_pose()[0] - pick
             goal = base + in_hand + np.array([0.0, 0.0, 2 * self.HALF + 0.002])
             act = pose_action(world, goal, gripper_down_quat(place_yaw), close=True, speed=0.5)
-            if reached(goal, 0.003):
+            if self._reached(world, goal, self.PLACE_TOL):
                 self._advance()
         elif phase == "release":
             act = pose_action(world, target.copy(), d.mocap_quat[world.mocap_id].copy(), close=False)

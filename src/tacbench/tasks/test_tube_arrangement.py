@@ -8,24 +8,18 @@ import mujoco
 import numpy as np
 
 from tacbench.sim import World
-from tacbench.sim.controller import quat_conj, quat_mul, quat_to_rotvec, rotvec_to_quat
-from tacbench.tasks._insertion import add_ring_socket
-from tacbench.tasks.base import (
-    Task,
-    geoms_touching,
-    gripper_down_quat,
-    place_in_grasp,
-    pose_action,
+from tacbench.sim.transforms import (
+    quat_conj,
+    quat_mul,
+    quat_to_mat,
+    quat_to_rotvec,
     quat_yaw,
+    rotvec_to_quat,
     yaw_quat,
 )
+from tacbench.tasks._insertion import add_ring_socket
+from tacbench.tasks.base import Task, geoms_touching, gripper_down_quat, place_in_grasp, pose_action
 from tacbench.tasks.registry import register_task
-
-
-def _rot(quat: np.ndarray) -> np.ndarray:
-    mat = np.zeros(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
-    return mat.reshape(3, 3)
 
 
 @register_task
@@ -133,6 +127,9 @@ class TestTubeArrangement(Task):
     PIVOT_FF = np.deg2rad(4.0)
     PIVOT_PRESS = 0.004
     PIVOT_DONE = np.deg2rad(1.5)
+    # Orient: the tube's lowest point over the approach point [m], the hand's turn done [rad];
+    # transport: the bottom tip over the target mouth [m].
+    ORIENT_TOL, TURN_TOL, TRANSPORT_TOL = 0.004, 0.02, 0.002
     # False: the expert skips the pivot (places the tube at its in-hand angle, aiming its true
     # bottom tip at the cup): what a policy that does not reorient would do.
     reorient: bool = True
@@ -210,16 +207,16 @@ class TestTubeArrangement(Task):
         # Tube in the hand frame: its axis (bottom -> top) is -hand z turned by `angle` about the
         # closing axis (hand y); it passes through the TCP with its top end `top` beyond it.
         rel_q = quat_mul(rotvec_to_quat(np.array([0.0, angle, 0.0])), np.array([0.0, 1.0, 0.0, 0.0]))
-        axis_h = _rot(rel_q)[:, 2]
+        axis_h = quat_to_mat(rel_q)[:, 2]
         bottom_h = -(self.TUBE_LENGTH - top) * axis_h
         hand_q = gripper_down_quat(hand_yaw)
-        bottom_w = _rot(hand_q) @ bottom_h  # bottom tip relative to the TCP, world frame
+        bottom_w = quat_to_mat(hand_q) @ bottom_h  # bottom tip relative to the TCP, world frame
         # The lowest point of the tube: its lower hemisphere's centre minus a radius.
-        low = bottom_w[2] + self.TUBE_RADIUS * (_rot(hand_q) @ axis_h)[2] - self.TUBE_RADIUS
+        low = bottom_w[2] + self.TUBE_RADIUS * (quat_to_mat(hand_q) @ axis_h)[2] - self.TUBE_RADIUS
         tcp = np.array([start_xy[0], start_xy[1], height - low])
         world.solve_ik(tcp, hand_q)
         tcp_pos, tcp_quat = world.ee_pose()
-        pos = tcp_pos + _rot(tcp_quat) @ bottom_h
+        pos = tcp_pos + quat_to_mat(tcp_quat) @ bottom_h
         quat = quat_mul(tcp_quat, rel_q)
         place_in_grasp(world, self._tube_joint, pos, quat, self.TUBE_RADIUS, self.SETTLE_STEPS)
         self._inhand = {"angle": float(angle), "top": float(top)}
@@ -232,7 +229,18 @@ class TestTubeArrangement(Task):
         d = world.data
         k = self._target if k is None else k
         local = np.array([self._slot_x(k), 0.0, self.RACK_TOP])
-        return d.mocap_pos[self._rack_mocap] + _rot(d.mocap_quat[self._rack_mocap]) @ local
+        return d.mocap_pos[self._rack_mocap] + quat_to_mat(d.mocap_quat[self._rack_mocap]) @ local
+
+    def privileged_state(self, world: World) -> dict[str, Any]:
+        """``tube_tip`` (3): the tube's bottom tip; ``tube_axis`` (3): its unit axis, bottom to
+        top (its angle from the finger axis is the in-hand angle, hidden by the fingers);
+        ``rack_pos`` (3), ``rack_quat`` (4): the rack's pose; ``target_mouth`` (3): the centre
+        of the target cup's mouth. The in-hand angle and offset drawn at reset and the target
+        cup's index are in :meth:`get_state` (``inhand``, ``target``)."""
+        d = world.data
+        tip, axis = self._tube(world)
+        return {"tube_tip": tip, "tube_axis": axis, "rack_pos": d.mocap_pos[self._rack_mocap].copy(),
+                "rack_quat": d.mocap_quat[self._rack_mocap].copy(), "target_mouth": self._slot_mouth(world)}
 
     STATE_FIELDS = (("rack_pos", 3), ("rack_yaw", 2), ("target_pos", 3))
 
@@ -287,7 +295,7 @@ class TestTubeArrangement(Task):
         tcp, _ = world.ee_pose()
         bottom = (tip - tcp)[:2]
         bottom /= max(np.linalg.norm(bottom), 1e-9)
-        e_y = _rot(world.data.mocap_quat[self._rack_mocap])[:, 1]
+        e_y = quat_to_mat(world.data.mocap_quat[self._rack_mocap])[:, 1]
         best = None
         for n in (e_y, -e_y):
             want = -n[:2]  # the bottom should point into the rack
@@ -312,8 +320,8 @@ class TestTubeArrangement(Task):
         def tcp_for_tip(tip_goal: np.ndarray, quat: np.ndarray) -> np.ndarray:
             """TCP position that puts the tube's bottom tip at ``tip_goal`` with the hand at
             ``quat``, the tube keeping its current pose in the hand."""
-            rel = _rot(tcp_q).T @ (tip - tcp)
-            return tip_goal - _rot(quat) @ rel
+            rel = quat_to_mat(tcp_q).T @ (tip - tcp)
+            return tip_goal - quat_to_mat(quat) @ rel
 
         if not self.reorient and phase in ("orient", "lower", "push", "pivot"):
             self._goto("lift")
@@ -337,8 +345,8 @@ class TestTubeArrangement(Task):
             if phase == "orient":
                 # Go on once over the approach point, turned (the tube is still above the rack top).
                 err = np.linalg.norm((low - wall)[:2])
-                turned = abs(quat_to_rotvec(quat_mul(goal_q, quat_conj(tcp_q)))).max() < 0.02
-                if err < 0.004 and turned:
+                turned = abs(quat_to_rotvec(quat_mul(goal_q, quat_conj(tcp_q)))).max() < self.TURN_TOL
+                if err < self.ORIENT_TOL and turned:
                     self._advance()
             elif phase == "lower":
                 self._counter += 1
@@ -374,7 +382,7 @@ class TestTubeArrangement(Task):
                 goal[:2] = tcp[:2]
             act = pose_action(world, goal, hold_q, close=True)
             lifted = phase == "lift" and tip[2] > above[2] - 0.003
-            if lifted or (phase == "transport" and np.linalg.norm(tip - above) < 0.002):
+            if lifted or (phase == "transport" and np.linalg.norm(tip - above) < self.TRANSPORT_TOL):
                 self._advance()
         elif phase == "insert":
             goal = tcp + (mouth - np.array([0.0, 0.0, self.CUP_DEPTH - 0.002]) - tip)
@@ -402,8 +410,8 @@ class TestTubeArrangement(Task):
         return {**super().get_state(), "target": self._target, "inhand": dict(self._inhand),
                 "side": self._side.copy(), "turn": self._turn, "start_q": self._start_q.copy()}
 
-    def set_state(self, state: dict[str, Any]) -> None:
-        super().set_state(state)
+    def set_state(self, world: World, state: dict[str, Any]) -> None:
+        super().set_state(world, state)
         self._target = int(state["target"])
         self._inhand = dict(state["inhand"])
         self._side = np.array(state["side"], dtype=float)
