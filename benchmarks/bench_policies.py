@@ -20,7 +20,7 @@ import torch
 
 from tacbench.data.features import Feature, FeatureSpec
 from tacbench.policies import list_policies, make_policy
-from tacbench.policies.train import PRESETS
+from tacbench.policies.recipe import PRESETS
 
 
 def spec_for(cfg, sensor: str) -> FeatureSpec:

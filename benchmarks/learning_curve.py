@@ -27,7 +27,7 @@ def main() -> None:
     args = p.parse_args()
 
     from tacbench.evaluation.policy_eval import EvalConfig, run
-    from tacbench.policies.checkpoint import complete_checkpoints
+    from tacbench.training.checkpoint import complete_checkpoints
 
     wanted = None if args.steps is None else {int(s) for s in args.steps.split(",")}
     rows = []

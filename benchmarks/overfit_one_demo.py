@@ -85,7 +85,7 @@ def main() -> None:
     import torch
 
     from tacbench.data.store import EpisodeStore
-    from tacbench.policies.train import PRESETS
+    from tacbench.policies.recipe import PRESETS
     from tacbench.policies.train import run as train
 
     torch.set_num_threads(1)

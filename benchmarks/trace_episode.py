@@ -36,7 +36,7 @@ def main() -> None:
     from tacbench.data.store import EpisodeStore
     from tacbench.evaluation.policy_eval import eval_env_seed
     from tacbench.policies.runner import PolicyRunner
-    from tacbench.policies.train import load_policy
+    from tacbench.policies.checkpoint import load_policy
 
     torch.set_num_threads(1)
     runner = PolicyRunner.from_run(args.run)

@@ -202,3 +202,17 @@ def test_a_named_checkpoint_is_evaluated_and_a_missing_one_refused(tiny_run):
     for bad in ("step_0000009", "../eval", "latest"):
         with pytest.raises(ValueError, match="checkpoint"):
             run(_cfg(run_dir, root / "x.json", checkpoint=bad))
+
+
+def test_max_steps_beyond_the_task_limit_sets_the_env_time_limit(tiny_run):
+    """--max-steps longer than the task's episode was silently cut at the task's limit (the env
+    truncated first); the worker's env now truncates at max_steps."""
+    from tacbench.evaluation.policy_eval import _resolve, _Worker
+
+    run_dir, root = tiny_run
+    res = _resolve(_cfg(run_dir, root / "long.json", max_steps=250))
+    worker = _Worker({**res, "checkpoint": None})
+    try:
+        assert res["max_steps"] == 250 and worker.env.unwrapped.max_episode_steps == 250
+    finally:
+        worker.close()

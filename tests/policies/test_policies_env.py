@@ -10,7 +10,8 @@ def test_collect_train_act_in_env(tmp_path):
     import tacbench
     from tacbench.data import CollectConfig, collect
     from tacbench.policies.runner import PolicyRunner, RunnerConfig
-    from tacbench.policies.train import run, smoke
+    from tacbench.policies.recipe import smoke
+    from tacbench.policies.train import run
 
     opts = (("camera_size", (64, 64)),)
     collect(CollectConfig(task="stack_cube", sensor="flexitac", episodes=2, workers=1, out=str(tmp_path / "ds"),

@@ -13,7 +13,8 @@ import torch
 from conftest import tiny_config
 
 from tacbench.policies.runner import PolicyRunner, RunnerConfig
-from tacbench.policies.train import TrainConfig, _dataset, load_policy, run
+from tacbench.policies.checkpoint import load_policy
+from tacbench.policies.train import TrainConfig, _dataset, run
 
 MAX_SMOOTH_ERROR = 0.2  # mean |sampled - stored| over dims 0-2, normalised actions in [-1, 1]
 MAX_GRIPPER_MISMATCH = 0.25  # fraction of chunk steps whose decoded gripper differs from the data

@@ -7,7 +7,8 @@ from conftest import tiny_config
 
 from tacbench.data.store import EpisodeStore
 from tacbench.policies.runner import PolicyRunner, RunnerConfig, corrupt_obs
-from tacbench.policies.train import TrainConfig, _dataset, load_policy, run
+from tacbench.policies.checkpoint import load_policy
+from tacbench.policies.train import TrainConfig, _dataset, run
 
 
 @pytest.fixture(scope="module")

@@ -9,18 +9,11 @@ import pytest
 import torch
 from conftest import tiny_config
 
-from tacbench.policies.train import (
-    TrainConfig,
-    batch_indices,
-    config_from_dict,
-    config_to_dict,
-    latest_checkpoint,
-    load_policy,
-    lr_factor,
-    paper,
-    run,
-    smoke,
-)
+from tacbench.policies.checkpoint import load_policy
+from tacbench.policies.recipe import TrainConfig, config_from_dict, config_to_dict, paper, smoke
+from tacbench.policies.train import run
+from tacbench.training.checkpoint import latest_checkpoint
+from tacbench.training.loop import batch_indices, lr_factor
 
 
 def _cfg(store, out, policy="early_fusion", **kw):
@@ -31,7 +24,7 @@ def _cfg(store, out, policy="early_fusion", **kw):
 
 
 def test_presets_are_frozen_and_serialise():
-    from tacbench.policies.train import PRESETS
+    from tacbench.policies.recipe import PRESETS
 
     assert set(PRESETS) == {"smoke", "cpu", "paper"}
     for preset in PRESETS.values():

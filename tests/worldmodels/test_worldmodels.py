@@ -13,7 +13,8 @@ pytest.importorskip("zarr")
 pytest.importorskip("safetensors")
 
 from tacbench.worldmodels.models import WORLD_MODELS, build, model_config
-from tacbench.worldmodels.train import WMTrainConfig, latest_checkpoint, load_model, run
+from tacbench.training.checkpoint import latest_checkpoint
+from tacbench.worldmodels.train import WMTrainConfig, load_model, run
 
 TINY = {"base_channels": 4, "latent_channels": 4, "d": 16, "n_layers": 1, "n_heads": 2, "horizon": 3}
 TINY_IDM = {"base_channels": 4, "d": 16, "k": 3, "hidden": 32}

@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import json
 import os
-import signal
 import socket
 import sys
 import time
-import traceback
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
-from tacbench._ray import connect as connect_ray
 from tacbench.data.store import (
     SEED_RULE,
     EpisodeStore,
@@ -36,6 +32,7 @@ from tacbench.data.store import (
     derive_seed,
     features_from_space,
 )
+from tacbench.jobs import BACKENDS, open_pool
 
 DEFAULT_EPISODE_FN = "tacbench.data.collect:run_expert_episode"
 
@@ -147,7 +144,17 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True,
 # -------------------------------------------------------------------------------------------
 # Worker side (runs in worker processes and Ray workers)
 
-_ENVS: dict[str, Any] = {}  # one env per worker process, reused across episodes
+class _Worker:
+    """A collection worker's context: one env, reused across its attempts."""
+
+    def __init__(self, spec: Mapping[str, Any]):
+        from tacbench.envs import make
+
+        self.spec = spec
+        self.env = make(spec["task"], sensor=spec["sensor"], **dict(spec["env_options"]))
+
+    def close(self) -> None:
+        self.env.close()
 
 
 def _load_fn(path: str) -> Callable:
@@ -157,25 +164,14 @@ def _load_fn(path: str) -> Callable:
     return getattr(importlib.import_module(module), name)
 
 
-def _worker_env(spec: Mapping[str, Any]):
-    key = json.dumps([spec["task"], spec["sensor"], spec["env_options"]], sort_keys=True, default=str)
-    if key not in _ENVS:
-        from tacbench.envs import make
-
-        for env in _ENVS.values():
-            env.close()
-        _ENVS.clear()
-        _ENVS[key] = make(spec["task"], sensor=spec["sensor"], **dict(spec["env_options"]))
-    return _ENVS[key]
-
-
-def _do_attempt(spec: Mapping[str, Any], attempt: int, seed: int, root: str | None):
-    """Run one attempt. With ``root`` the worker commits the episode to the store itself and
-    returns the summary; without, it returns ``(summary, arrays or None)`` for the driver."""
-    start = time.perf_counter()
-    env = _worker_env(spec)
+def _attempt(worker: _Worker, job: tuple[int, int, str | None]):
+    """Run one attempt ``(attempt, seed, root)``. With ``root`` the worker commits the episode to
+    the store itself and returns the summary; without (Ray), it returns ``(summary, arrays or
+    None)`` for the driver to commit."""
+    attempt, seed, root = job
+    spec, start = worker.spec, time.perf_counter()
     noise = {"action_noise": spec["action_noise"]} if spec.get("action_noise", 0.0) > 0 else {}
-    arrays, summary = _load_fn(spec["episode_fn"])(env, seed, spec["stop_on_success"], **noise)
+    arrays, summary = _load_fn(spec["episode_fn"])(worker.env, seed, spec["stop_on_success"], **noise)
     keep = summary["success"] or spec["keep_failures"]
     attrs = {"attempt": attempt, "seed": seed, **summary, "wall_s": time.perf_counter() - start,
              "worker": f"{socket.gethostname()}:{os.getpid()}"}
@@ -183,192 +179,6 @@ def _do_attempt(spec: Mapping[str, Any], attempt: int, seed: int, root: str | No
         return attrs, (arrays if keep else None)
     commit_episode(Path(root), attempt, arrays if keep else None, attrs, spec["features"])
     return attrs
-
-
-def _die_with_parent() -> None:
-    """Linux: have the kernel kill this worker when the collecting process dies, so no orphan
-    keeps writing into a store that a rerun is resuming."""
-    if sys.platform.startswith("linux"):
-        try:
-            import ctypes
-
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-
-def _process_worker(conn, spec: Mapping[str, Any], root: str) -> None:
-    _die_with_parent()
-    while True:
-        try:
-            job = conn.recv()
-        except (EOFError, OSError):
-            return
-        if job is None:
-            return
-        try:
-            conn.send(("ok", _do_attempt(spec, job[0], job[1], root)))
-        except Exception:
-            conn.send(("error", traceback.format_exc(limit=8)))
-
-
-def _ray_attempt(spec, attempt, seed):
-    return _do_attempt(spec, attempt, seed, None)
-
-
-# -------------------------------------------------------------------------------------------
-# Executors: submit (attempt, seed) jobs, report finished ones, kill hung ones
-
-
-@dataclass
-class _Event:
-    attempt: int
-    ok: bool
-    attrs: dict[str, Any] | None = None
-    arrays: dict[str, np.ndarray] | None = None
-    error: str = ""
-    driver_commits: bool = False
-
-
-_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-class _ProcessPool:
-    """``n`` worker processes (spawned), each running one attempt at a time."""
-
-    def __init__(self, n: int, spec: Mapping[str, Any], root: Path, timeout_s: float):
-        import multiprocessing as mp
-
-        self._ctx = mp.get_context("spawn")
-        self._spec, self._root, self._timeout = dict(spec), str(root), timeout_s
-        self._slots: list[dict[str, Any]] = [self._start() for _ in range(n)]
-
-    def _start(self) -> dict[str, Any]:
-        parent, child = self._ctx.Pipe()
-        proc = self._ctx.Process(target=_process_worker, args=(child, self._spec, self._root), daemon=True)
-        # One BLAS thread per worker unless the user chose otherwise: W workers already fill the
-        # cores, and the tactile renderer's small matrix products slow down 2-3x when OpenBLAS
-        # threads oversubscribe them (benchmarks/RESULTS.md, bench_touch).
-        added = [k for k in _THREAD_VARS if k not in os.environ]
-        os.environ.update({k: "1" for k in added})
-        try:
-            proc.start()
-        finally:
-            for k in added:
-                os.environ.pop(k, None)
-        child.close()
-        return {"proc": proc, "conn": parent, "job": None, "t0": 0.0}
-
-    def free(self) -> int:
-        return sum(s["job"] is None for s in self._slots)
-
-    def submit(self, attempt: int, seed: int) -> None:
-        slot = next(s for s in self._slots if s["job"] is None)
-        slot["conn"].send((attempt, seed))
-        slot["job"], slot["t0"] = attempt, time.monotonic()
-
-    def _restart(self, i: int) -> None:
-        s = self._slots[i]
-        if s["proc"].is_alive():
-            s["proc"].kill()
-        s["proc"].join(5)
-        s["conn"].close()
-        self._slots[i] = self._start()
-
-    def wait(self, timeout: float) -> list[_Event]:
-        from multiprocessing.connection import wait
-
-        busy = [s for s in self._slots if s["job"] is not None]
-        if not busy:
-            return []
-        waitables = [s["conn"] for s in busy] + [s["proc"].sentinel for s in busy]
-        ready = set(wait(waitables, timeout))
-        events = []
-        for i, s in enumerate(self._slots):
-            if s["job"] is None:
-                continue
-            attempt = s["job"]
-            if s["conn"] in ready or s["conn"].poll():
-                try:
-                    status, payload = s["conn"].recv()
-                except (EOFError, OSError):
-                    status, payload = "crash", None
-                if status == "ok":
-                    events.append(_Event(attempt, True, attrs=payload))
-                    s["job"] = None
-                    continue
-                if status == "error":
-                    events.append(_Event(attempt, False, error=f"episode raised:\n{payload}"))
-                    s["job"] = None
-                    continue
-            if not s["proc"].is_alive():
-                code = s["proc"].exitcode
-                events.append(_Event(attempt, False, error=f"worker process died (exit code {code})"))
-                self._restart(i)
-            elif time.monotonic() - s["t0"] > self._timeout:
-                events.append(_Event(attempt, False, error=f"episode timed out after {self._timeout:g} s; worker killed"))
-                self._restart(i)
-        return events
-
-    def close(self) -> None:
-        for s in self._slots:
-            try:
-                if s["job"] is None and s["proc"].is_alive():
-                    s["conn"].send(None)
-            except OSError:
-                pass
-        for s in self._slots:
-            s["proc"].join(2)
-            if s["proc"].is_alive():
-                s["proc"].kill()
-                s["proc"].join(2)
-            s["conn"].close()
-
-
-class _RayPool:
-    """Ray tasks (one attempt each) on the connected cluster; the driver writes the store."""
-
-    def __init__(self, n: int, spec: Mapping[str, Any], address: str, timeout_s: float):
-        self.ray, self._owns = connect_ray(address, n, "the Ray collection backend")
-        ray = self.ray
-        self._n, self._timeout = n, timeout_s
-        self._spec = ray.put(dict(spec))
-        self._fn = ray.remote(num_cpus=1, max_retries=0)(_ray_attempt)
-        self._refs: dict[Any, tuple[int, float]] = {}
-
-    def free(self) -> int:
-        return self._n - len(self._refs)
-
-    def submit(self, attempt: int, seed: int) -> None:
-        self._refs[self._fn.remote(self._spec, attempt, seed)] = (attempt, time.monotonic())
-
-    def wait(self, timeout: float) -> list[_Event]:
-        ray = self.ray
-        if not self._refs:
-            return []
-        ready, _ = ray.wait(list(self._refs), num_returns=1, timeout=timeout)
-        events = []
-        for ref in ready:
-            attempt, _t0 = self._refs.pop(ref)
-            try:
-                attrs, arrays = ray.get(ref)
-                events.append(_Event(attempt, True, attrs=attrs, arrays=arrays, driver_commits=True))
-            except Exception as err:  # RayTaskError, WorkerCrashedError, ...
-                events.append(_Event(attempt, False, error=f"Ray task failed: {type(err).__name__}: {err}"))
-        now = time.monotonic()
-        for ref, (attempt, t0) in list(self._refs.items()):
-            if now - t0 > self._timeout:
-                ray.cancel(ref, force=True)
-                self._refs.pop(ref)
-                events.append(_Event(attempt, False, error=f"Ray task timed out after {self._timeout:g} s; cancelled"))
-        return events
-
-    def close(self) -> None:
-        for ref in list(self._refs):
-            self.ray.cancel(ref, force=True)
-        self._refs.clear()
-        if self._owns:
-            self.ray.shutdown()
 
 
 # -------------------------------------------------------------------------------------------
@@ -391,8 +201,8 @@ def _validate(cfg: CollectConfig) -> None:
         raise ValueError(f"episode_timeout_s must be positive, got {cfg.episode_timeout_s}")
     if cfg.retries < 0:
         raise ValueError(f"retries must be >= 0, got {cfg.retries}")
-    if cfg.backend not in ("process", "ray"):
-        raise ValueError(f"backend must be 'process' or 'ray', got {cfg.backend!r}")
+    if cfg.backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {cfg.backend!r}")
     if not cfg.out:
         raise ValueError("out (the dataset directory) must be given")
     if not (np.isfinite(cfg.action_noise) and 0.0 <= cfg.action_noise <= 1.0):
@@ -499,36 +309,39 @@ def run(cfg: CollectConfig) -> dict[str, Any]:
         def report(msg: str) -> None:
             (bar.write if bar is not None else lambda m: print(m, file=sys.stderr))(msg)
 
-        pool = (_ProcessPool(cfg.workers, spec, store.root, cfg.episode_timeout_s) if cfg.backend == "process"
-                else _RayPool(cfg.workers, spec, cfg.ray_address, cfg.episode_timeout_s))
+        # Process workers commit their episodes to the store; Ray tasks return them to the driver.
+        root = str(store.root) if cfg.backend == "process" else None
+        pool = open_pool(cfg.backend, cfg.workers, _attempt, spec, init=_Worker, timeout_s=cfg.episode_timeout_s,
+                         ray_address=cfg.ray_address, purpose="the Ray collection backend")
         try:
             while True:
                 while pool.free() > 0:
                     j = next_attempt()
                     if j is None:
                         break
-                    pool.submit(j, derive_seed(cfg.base_seed, j))
+                    pool.submit(j, (j, derive_seed(cfg.base_seed, j), root))
                     in_flight.add(j)
                 if not in_flight:
                     break
                 for ev in pool.wait(timeout=0.5):
-                    in_flight.discard(ev.attempt)
+                    in_flight.discard(ev.key)
                     if ev.ok:
-                        if ev.driver_commits:
-                            store.commit(ev.attempt, ev.arrays, ev.attrs)
-                        done[ev.attempt] = store._record(store.episode_path(ev.attempt))
+                        if root is None:
+                            store.commit(ev.key, ev.value[1], ev.value[0])
+                        done[ev.key] = store._record(store.episode_path(ev.key))
                         finished_now += 1
                         if bar is not None:
                             bar.n = min(n_target, sum(r.success for r in done.values()))
                     else:
-                        tries[ev.attempt] = tries.get(ev.attempt, 0) + 1
-                        retry = tries[ev.attempt] <= cfg.retries
-                        errors.append({"attempt": ev.attempt, "seed": derive_seed(cfg.base_seed, ev.attempt),
-                                       "error": ev.error, "retried": retry})
-                        report(f"attempt {ev.attempt} (seed {derive_seed(cfg.base_seed, ev.attempt)}): {ev.error}"
+                        j = ev.key
+                        tries[j] = tries.get(j, 0) + 1
+                        retry = tries[j] <= cfg.retries
+                        errors.append({"attempt": j, "seed": derive_seed(cfg.base_seed, j), "error": ev.error,
+                                       "retried": retry})
+                        report(f"attempt {j} (seed {derive_seed(cfg.base_seed, j)}): {ev.error}"
                                + ("; retrying with the same seed" if retry else "; giving up"))
                         if not retry:
-                            given_up[ev.attempt] = ev.error
+                            given_up[j] = ev.error
                     if bar is not None:
                         n_done = len(done)
                         rate = sum(r.success for r in done.values()) / max(1, n_done)

@@ -270,6 +270,25 @@ class WindowDataset(torch.utils.data.Dataset):
         }
 
 
+def training_resize(store, camera_size: tuple[int, int] | None,
+                    tactile_size: tuple[int, int] | None) -> dict[str, tuple[int, int]]:
+    """``DatasetConfig.resize`` for a trainer's image sizes: every image key of ``store`` (an
+    :class:`~tacbench.data.store.EpisodeStore`) to ``tactile_size`` if it is an optical tactile
+    image, else to ``camera_size`` (None: as stored; pressure maps are not images)."""
+    from tacbench.data.features import kind_of, modality_of
+
+    resize = {}
+    for key in store.observation_keys:
+        f = store.features[key]
+        kind = kind_of(f["shape"], f["dtype"])
+        if kind != "image":
+            continue
+        size = tactile_size if modality_of(key, f["source"], kind) == "tactile" else camera_size
+        if size is not None:
+            resize[key] = tuple(size)
+    return resize
+
+
 def episode_split(n: int, val_fraction: float = 0.1, seed: int = 0) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """(train, validation) episode positions for ``DatasetConfig.episodes``: a seeded random
     ``val_fraction`` of ``n`` episodes (at least one if n > 1) is held out."""

@@ -52,10 +52,10 @@ from tacbench._protocol import (  # noqa: F401  (re-exported: the protocol of `t
     seed_stats,
     t_quantile_975,
 )
+from tacbench.jobs import BACKENDS, JobError, open_pool, run_ordered
 
 PROTOCOL = "tacbench-eval-v1"
 _CORRUPT_MODES = ("zero", "noise")
-_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 @dataclass(frozen=True)
 class EvalConfig:
     """Attributes:
@@ -65,7 +65,8 @@ class EvalConfig:
         episodes: episodes per evaluation seed (the paper: 50).
         seeds: evaluation seeds (the paper: 3); seed s is the policy's sampling seed.
         workers: worker processes (spawned; one BLAS thread each).
-        max_steps: control steps per episode (default: the task's episode length).
+        max_steps: control steps per episode (default: the task's episode length); the env's
+            time limit is set to it, so it may also exceed the task's.
         video_episodes: episodes per seed (the first ones) written as videos (camera +
             tactile panels); 0 for none.
         out: results JSON path (default: ``RUN/eval_<task>_<sensor>.json``); videos go to the
@@ -119,8 +120,8 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.video_episodes must be >= 0, got {self.video_episodes}")
         if self.n_action_steps is not None and self.n_action_steps < 1:
             raise ValueError(f"EvalConfig.n_action_steps must be at least 1, got {self.n_action_steps}")
-        if self.backend not in ("process", "ray"):
-            raise ValueError(f"EvalConfig.backend must be 'process' or 'ray', got {self.backend!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"EvalConfig.backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.episode_timeout_s is not None and not self.episode_timeout_s > 0:
             raise ValueError(f"EvalConfig.episode_timeout_s must be > 0 or None, got {self.episode_timeout_s}")
         for pair in self.corrupt:
@@ -163,7 +164,7 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
         raise ValueError(f"run directory {cfg.run} does not exist")
     if not (run / "config.json").is_file():
         raise ValueError(f"{cfg.run} is not a training run (no config.json)")
-    from tacbench.policies.train import load_policy
+    from tacbench.policies.checkpoint import load_policy
 
     _, info = load_policy(run, device="cpu", checkpoint=cfg.checkpoint)
     train_cfg, spec = info["train_cfg"], info["spec"]
@@ -221,39 +222,34 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
 # -------------------------------------------------------------------------------------------
 # Worker side
 
-_STATE: dict[str, Any] = {}
+class _Worker:
+    """An evaluation worker's context: the policy and the env, loaded once per process."""
+
+    def __init__(self, spec: dict[str, Any]):
+        import torch
+
+        from tacbench.envs import make
+        from tacbench.policies.checkpoint import load_policy
+
+        torch.set_num_threads(1)
+        self.spec = spec
+        self.policy, self.info = load_policy(spec["run"], device=spec["device"], checkpoint=spec.get("checkpoint"))
+        # The env truncates at max_steps, not at the task's limit, so a longer --max-steps is honoured.
+        options = {**dict(_tuple_options(spec["env_options"])), "max_episode_steps": spec["max_steps"]}
+        self.env = make(spec["task"], sensor=spec["sensor"], **options)
+
+    def close(self) -> None:
+        self.env.close()
 
 
-def _init_worker(spec: dict[str, Any]) -> None:
-    import torch
-
-    from tacbench.envs import make
-    from tacbench.policies.train import load_policy
-
-    torch.set_num_threads(1)
-    policy, info = load_policy(spec["run"], device=spec["device"], checkpoint=spec.get("checkpoint"))
-    env = make(spec["task"], sensor=spec["sensor"], **dict(_tuple_options(spec["env_options"])))
-    _STATE.clear()
-    _STATE.update(spec=spec, policy=policy, info=info, env=env)
-
-
-def _ray_episode(spec: dict[str, Any], job: tuple[int, int, bool]) -> dict[str, Any]:
-    """A Ray task: one episode; the policy and env are loaded once per worker process."""
-    if _STATE.get("spec") != spec:
-        if "env" in _STATE:
-            _STATE["env"].close()
-        _init_worker(spec)
-    return _episode(job)
-
-
-def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
+def _episode(worker: _Worker, job: tuple[int, int, bool]) -> dict[str, Any]:
     """Run episode ``e`` of evaluation seed ``s`` (optionally recording a video)."""
-    from tacbench.evaluation.video import compose_frame, write_video
+    from tacbench.video import compose_frame, write_video
     from tacbench.policies.runner import PolicyRunner, RunnerConfig
 
     s, e, record = job
-    spec, env, info = _STATE["spec"], _STATE["env"], _STATE["info"]
-    runner = PolicyRunner(_STATE["policy"], info["spec"], info["normalizer"],
+    spec, env, info = worker.spec, worker.env, worker.info
+    runner = PolicyRunner(worker.policy, info["spec"], info["normalizer"],
                           RunnerConfig(n_action_steps=spec["n_action_steps"], seed=s,
                                        corrupt=tuple(tuple(p) for p in spec["corrupt"]), device=spec["device"]))
     seed = eval_env_seed(s, e)
@@ -284,83 +280,14 @@ def _episode(job: tuple[int, int, bool]) -> dict[str, Any]:
     return ep
 
 
-# -------------------------------------------------------------------------------------------
-# Backends: generators of episode results in job order
-
-
-def _timeout_error(job, timeout) -> RuntimeError:
+def _failure(job: tuple[int, int, bool], outcome, timeout: float | None) -> str:
     s, e, _ = job
-    return RuntimeError(f"evaluation episode {e} of seed {s} (env seed {eval_env_seed(s, e)}) ran longer than "
-                        f"{timeout:g} s; stopped (raise EvalConfig.episode_timeout_s / --timeout)")
-
-
-def _run_processes(cfg: EvalConfig, spec: dict[str, Any], jobs: list):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-    from concurrent.futures import TimeoutError as FutureTimeout
-    from concurrent.futures.process import BrokenProcessPool
-
-    pool = ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
-                               initargs=(spec,))
-    try:
-        # Workers are spawned while jobs are submitted: one BLAS thread each unless the user chose.
-        added = [k for k in _THREAD_VARS if k not in os.environ]
-        os.environ.update({k: "1" for k in added})
-        try:
-            futures = [pool.submit(_episode, job) for job in jobs]
-        finally:
-            for k in added:
-                os.environ.pop(k, None)
-        for job, fut in zip(jobs, futures):
-            # Earlier jobs are done, so this one is running: the wait bounds its run time.
-            try:
-                yield fut.result(timeout=cfg.episode_timeout_s)
-            except BrokenProcessPool as err:
-                raise RuntimeError(f"an evaluation worker process died ({err}); rerun to retry") from None
-            except FutureTimeout:
-                for proc in list(getattr(pool, "_processes", {}).values()):  # a hung worker never returns
-                    proc.kill()
-                raise _timeout_error(job, cfg.episode_timeout_s) from None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _run_ray(cfg: EvalConfig, spec: dict[str, Any], jobs: list):
-    from tacbench._ray import connect
-
-    ray, owns = connect(cfg.ray_address, cfg.workers, "the Ray evaluation backend")
-    env_vars = {k: os.environ.get(k, "1") for k in _THREAD_VARS}
-    fn = ray.remote(num_cpus=1, max_retries=0, runtime_env={"env_vars": env_vars})(_ray_episode)
-    spec_ref = ray.put(spec)
-    inflight: dict[Any, tuple[int, float]] = {}  # ref -> (job index, submit time)
-    done: dict[int, dict[str, Any]] = {}
-    nxt = emitted = 0
-    try:
-        while emitted < len(jobs):
-            while nxt < len(jobs) and len(inflight) < cfg.workers:
-                inflight[fn.remote(spec_ref, jobs[nxt])] = (nxt, time.monotonic())
-                nxt += 1
-            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
-            for ref in ready:
-                i, _t = inflight.pop(ref)
-                try:
-                    done[i] = ray.get(ref)
-                except Exception as err:  # noqa: BLE001  (RayTaskError, WorkerCrashedError, ...)
-                    raise RuntimeError(f"evaluation episode {jobs[i][1]} of seed {jobs[i][0]} failed in Ray: "
-                                       f"{type(err).__name__}: {err}") from None
-            if cfg.episode_timeout_s is not None:
-                now = time.monotonic()
-                for ref, (i, t) in list(inflight.items()):
-                    if now - t > cfg.episode_timeout_s:
-                        raise _timeout_error(jobs[i], cfg.episode_timeout_s)
-            while emitted in done:
-                yield done.pop(emitted)
-                emitted += 1
-    finally:
-        for ref in inflight:
-            ray.cancel(ref, force=True)
-        if owns:
-            ray.shutdown()
+    what = f"evaluation episode {e} of seed {s} (env seed {eval_env_seed(s, e)})"
+    if outcome.kind == "timeout":
+        return f"{what} ran longer than {timeout:g} s; stopped (raise EvalConfig.episode_timeout_s / --timeout)"
+    if outcome.kind == "died":
+        return f"{what}: its worker process died ({outcome.error}); rerun to retry"
+    return f"{what} failed: {outcome.error}"
 
 
 # -------------------------------------------------------------------------------------------
@@ -383,14 +310,18 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     t0 = time.perf_counter()
     episodes: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=f"eval {res['label']} on {res['task']}/{res['sensor']}", unit="ep") if tqdm else None
+    pool = open_pool(cfg.backend, cfg.workers, _episode, spec, init=_Worker, timeout_s=cfg.episode_timeout_s,
+                     ray_address=cfg.ray_address, purpose="the Ray evaluation backend")
     try:
-        run_jobs = _run_ray if cfg.backend == "ray" else _run_processes
-        for ep in run_jobs(cfg, spec, jobs):  # in job order
+        for ep in run_ordered(pool, jobs, describe=lambda i, o: _failure(jobs[i], o, cfg.episode_timeout_s)):
             episodes.append(ep)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(success=f"{np.mean([x['success'] for x in episodes]):.0%}", refresh=False)
+    except JobError as err:
+        raise RuntimeError(str(err)) from None
     finally:
+        pool.close()
         if bar is not None:
             bar.close()
 

@@ -19,7 +19,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def config_from_args(args: argparse.Namespace):
     """The TrainConfig a `tacbench train` command line means (preset, then overrides)."""
-    from tacbench.policies.train import PRESETS
+    from tacbench.policies.recipe import PRESETS
 
     cfg = PRESETS[args.preset](args.policy, data=args.data, out=args.out)
     over = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed,

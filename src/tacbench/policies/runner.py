@@ -162,7 +162,7 @@ class PolicyRunner:
 
     @classmethod
     def from_run(cls, run: str, cfg: RunnerConfig = RunnerConfig(), ema: bool = True) -> PolicyRunner:
-        from tacbench.policies.train import load_policy
+        from tacbench.policies.checkpoint import load_policy
 
         policy, info = load_policy(run, ema=ema, device=cfg.device)
         if cfg.n_action_steps is None:
