@@ -194,7 +194,8 @@ def main() -> None:
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_data_"))
     try:
-        print(f"collection (stack_cube, sensor none, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}):", flush=True)
+        print(f"collection (stack_cube, sensor none, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}):",
+              flush=True)
         coll = {}
         for mode in args.modes.split(","):
             coll[mode] = bench_collection(tmp, args.episodes, args.rounds, mode)
@@ -206,9 +207,11 @@ def main() -> None:
             print(f"  {sensor}: {v['bytes_per_frame'] / 1e3:.1f} kB/frame ({keys})")
         print("loader (smoke preset, synthetic real-sized store):", flush=True)
         load = bench_loader(tmp, args.batches)
-        print(f"  {load['median_samples_per_s']:.0f} samples/s vs {load['training_consumes_samples_per_s']:.0f} consumed"
-              f" -> headroom {load['headroom']:.1f}x; first open (resize + cache) {load['first_open_with_resize_s']:.1f} s,"
-              f" cached open {load['cached_open_s']:.2f} s, store {load['store_bytes_per_frame'] / 1e3:.1f} kB/frame")
+        print(f"  {load['median_samples_per_s']:.0f} samples/s"
+              f" vs {load['training_consumes_samples_per_s']:.0f} consumed"
+              f" -> headroom {load['headroom']:.1f}x; first open (resize + cache)"
+              f" {load['first_open_with_resize_s']:.1f} s, cached open {load['cached_open_s']:.2f} s,"
+              f" store {load['store_bytes_per_frame'] / 1e3:.1f} kB/frame")
         result = {"collection": coll, "bytes": size, "loader": load}
         if args.json:
             Path(args.json).write_text(json.dumps(result, indent=2))

@@ -72,8 +72,10 @@ def main() -> None:
     ours = {}
     for b in (1, 16):
         ours[("numpy 60x80 depth, noise", b)] = timeit(lambda: render_optical(base, depth60[:b], shear60[:b], rng), b)
-        ours[("numpy 60x80 depth, no noise", b)] = timeit(lambda: render_optical(base, depth60[:b], shear60[:b], None), b)
-        ours[("numpy 240x320 depth, noise", b)] = timeit(lambda: render_optical(full, depth240[:b], shear240[:b], rng), b)
+        ours[("numpy 60x80 depth, no noise", b)] = timeit(
+            lambda: render_optical(base, depth60[:b], shear60[:b], None), b)
+        ours[("numpy 240x320 depth, noise", b)] = timeit(
+            lambda: render_optical(full, depth240[:b], shear240[:b], rng), b)
     try:
         import torch
 

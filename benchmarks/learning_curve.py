@@ -3,9 +3,10 @@
     python benchmarks/learning_curve.py runs/table2_cpu/stack_cube/transformer [RUN ...] \\
         --episodes 10 --seeds 2 [--steps 2000,4000,6000] --out benchmarks/learning_curve_cpu.png
 
-Needs matplotlib (`pip install matplotlib`). Each checkpoint is evaluated with the frozen protocol (``tacbench eval --checkpoint``; results
-go to ``RUN/curve/step_N.json`` and are reused when present). Prints one JSON line per point
-and writes the PNG (matplotlib) and a CSV beside it.
+Needs matplotlib (`pip install matplotlib`). Each checkpoint is evaluated with the frozen
+protocol (``tacbench eval --checkpoint``; results go to ``RUN/curve/step_N.json`` and are
+reused when present). Prints one JSON line per point and writes the PNG (matplotlib) and a CSV
+beside it.
 """
 
 from __future__ import annotations

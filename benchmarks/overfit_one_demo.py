@@ -51,7 +51,8 @@ def closed_loop(run: str, task: str, sensor: str, options: tuple, seed: int, n_a
                                                      gripper_dim=6 if gripper else None))
     obs, info = env.reset(seed=seed)
     tilt, flips, last, steps = 0.0, 0, None, 0
-    for steps in range(1, max_steps + 1):
+    for _ in range(max_steps):
+        steps += 1
         a = runner.act(obs)
         closed = a[6] > 0
         flips += int(last is not None and closed != last)

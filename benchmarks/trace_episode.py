@@ -35,8 +35,8 @@ def main() -> None:
     import tacbench
     from tacbench.data.store import EpisodeStore
     from tacbench.evaluation.policy_eval import eval_env_seed
-    from tacbench.policies.runner import PolicyRunner
     from tacbench.policies.checkpoint import load_policy
+    from tacbench.policies.runner import PolicyRunner
 
     torch.set_num_threads(1)
     runner = PolicyRunner.from_run(args.run)

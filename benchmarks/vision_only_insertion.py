@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 
-
 import tacbench
 
 TASKS = ("peg_insertion", "usb_insertion", "plug_insertion", "blind_insertion")

@@ -13,7 +13,8 @@ from tacbench import _deps
 
 def test_importing_a_low_layer_imports_no_task():
     code = ("import sys, tacbench.sim, tacbench.sensors\n"
-            "loaded = sorted(m for m in sys.modules if m.startswith('tacbench.tasks') or m.startswith('tacbench.envs'))\n"
+            "loaded = sorted(m for m in sys.modules if m.startswith('tacbench.tasks')"
+            " or m.startswith('tacbench.envs'))\n"
             "assert not loaded, loaded")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 

@@ -12,7 +12,8 @@ def test_compose_camera_and_panels():
 
 
 def test_compose_panels_without_camera():
-    frame = compose_frame({"tactile_left": np.zeros((16, 16), np.float32), "tactile_right": np.ones((16, 16), np.float32)})
+    frame = compose_frame({"tactile_left": np.zeros((16, 16), np.float32),
+                           "tactile_right": np.ones((16, 16), np.float32)})
     assert frame.shape == (224, 224 + 4 + 224, 3)
     with pytest.raises(ValueError):
         compose_frame({"proprio": np.zeros(22)})

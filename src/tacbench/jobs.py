@@ -318,7 +318,8 @@ class RayPool(Pool):
                 if now - t0 > self._timeout:
                     self.ray.cancel(ref, force=True)
                     self._refs.pop(ref)
-                    out.append(Outcome(key, "timeout", error=f"Ray task timed out after {self._timeout:g} s; cancelled"))
+                    out.append(Outcome(key, "timeout",
+                                       error=f"Ray task timed out after {self._timeout:g} s; cancelled"))
         return out
 
     def close(self) -> None:
@@ -344,7 +345,8 @@ def open_pool(backend: str, workers: int, fn: Callable, spec: Any, init: Callabl
     return ProcessPool(workers, fn, spec, init, timeout_s)
 
 
-def run_ordered(pool: Pool, jobs: Iterable[Any], describe: Callable[[int, Outcome], str] | None = None) -> Iterator[Any]:
+def run_ordered(pool: Pool, jobs: Iterable[Any],
+                describe: Callable[[int, Outcome], str] | None = None) -> Iterator[Any]:
     """Run ``jobs`` on ``pool`` and yield their results in job order; the first failure raises
     :class:`JobError` with ``describe(index, outcome)`` (default: the outcome's error)."""
     jobs = list(jobs)

@@ -14,8 +14,9 @@ os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
 pytest.importorskip("zarr")  # the episode store needs zarr v3 (the `data` extra)
 ray = pytest.importorskip("ray")
 
-from tacbench.data import CollectConfig, collect  # noqa: E402
 from test_data_collect import assert_same_dataset  # noqa: E402
+
+from tacbench.data import CollectConfig, collect  # noqa: E402
 
 
 def _ray_listeners() -> list[str]:

@@ -91,7 +91,8 @@ def test_seeds_are_derived_deterministically():
 def test_refuses_to_mix_task_or_sensor(tmp_path):
     store = synthetic_store(tmp_path / "ds", [3])
     other = {**store.meta, "sensor": "flexitac"}
-    with pytest.raises(StoreError, match=r"(?s)sensor 'gelsight_mini'.*sensor: stored 'gelsight_mini', requested 'flexitac'.*refusing to mix"):
+    with pytest.raises(StoreError, match=r"(?s)sensor 'gelsight_mini'.*"
+                                         r"sensor: stored 'gelsight_mini', requested 'flexitac'.*refusing to mix"):
         EpisodeStore.create_or_open(tmp_path / "ds", other)
     with pytest.raises(StoreError, match="task: stored 'synthetic', requested 'stack_cube'"):
         EpisodeStore.create_or_open(tmp_path / "ds", {**store.meta, "task": "stack_cube"})
@@ -192,3 +193,11 @@ def test_every_sensor_round_trips_bit_exact(tmp_path, sensor):
             np.testing.assert_array_equal(got[key], expected[key], err_msg=key)
     finally:
         env.close()
+
+
+def test_a_dangling_symlink_is_named_not_a_file_exists_error(tmp_path):
+    """A relative link copied to another folder pointed nowhere; creating the store there said
+    only '[Errno 17] File exists'."""
+    (tmp_path / "data").symlink_to("../elsewhere/data")
+    with pytest.raises(StoreError, match="symbolic link to ../elsewhere/data, which does not exist"):
+        EpisodeStore.create_or_open(tmp_path / "data", {"task": "stack_cube"})

@@ -4,9 +4,9 @@ all-or-nothing set_state, and the Gymnasium success key."""
 import gymnasium as gym
 import numpy as np
 import pytest
+from envutil import same_state
 
 import tacbench
-from envutil import same_state
 
 
 @pytest.fixture(scope="module")

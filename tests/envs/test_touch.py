@@ -55,7 +55,8 @@ def test_pads_follow_the_sensor_size():
 
 
 def test_sensor_changes_only_the_tactile_observations():
-    spaces = {s: tacbench.make("stack_cube", sensor=s, observe_rgb=True).observation_space for s in tacbench.list_sensors()}
+    spaces = {s: tacbench.make("stack_cube", sensor=s, observe_rgb=True).observation_space
+              for s in tacbench.list_sensors()}
     base = spaces["none"]
     for name, space in spaces.items():
         tactile = {k for k in space.spaces if k.startswith("tactile_")}

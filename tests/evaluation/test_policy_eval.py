@@ -124,8 +124,10 @@ def test_ray_backend_gives_the_same_results(evaluated, tiny_run, monkeypatch):
 
 def test_an_episode_past_the_timeout_stops_the_evaluation(tiny_run):
     run_dir, root = tiny_run
+    # 100 steps (at least 1 ms each) run past 0.01 s; the clock starts once the worker has
+    # loaded the policy and built the env
     with pytest.raises(RuntimeError, match="episode 0 of seed 0 .* ran longer than 0.01 s"):
-        run(_cfg(run_dir, root / "t.json", episode_timeout_s=0.01))
+        run(_cfg(run_dir, root / "t.json", episode_timeout_s=0.01, max_steps=100))
     assert not (root / "t.json").exists()
     with pytest.raises(ValueError, match="backend"):
         EvalConfig(run=run_dir, backend="slurm")

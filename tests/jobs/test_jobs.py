@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from tacbench.jobs import JobError, THREAD_VARS, open_pool, run_ordered
+from tacbench.jobs import THREAD_VARS, JobError, open_pool, run_ordered
 
 
 class _Context:

@@ -7,9 +7,9 @@ import pytest
 from conftest import tiny_config
 
 from tacbench.cli.main import main
-from tacbench.training.checkpoint import CheckpointError, latest_checkpoint
 from tacbench.policies.checkpoint import load_policy
 from tacbench.policies.train import TrainConfig, run
+from tacbench.training.checkpoint import CheckpointError, latest_checkpoint
 
 
 @pytest.fixture(scope="module")

@@ -54,7 +54,8 @@ def test_obs_encoder_embeddings_and_tokens():
     emb, tok = enc(tiny_batch(spec, b=3)["obs"])
     assert {m: e.shape for m, e in emb.items()} == {m: (3, 16) for m in ("vision", "touch", "proprio")}
     # vision: 1 key x 2 frames x 2x2 grid; touch: 2 keys x 2 frames x 4; proprio: 2 frames
-    assert tok["vision"].shape == (3, 8, 16) and tok["touch"].shape == (3, 16, 16) and tok["proprio"].shape == (3, 2, 16)
+    assert (tok["vision"].shape == (3, 8, 16) and tok["touch"].shape == (3, 16, 16)
+            and tok["proprio"].shape == (3, 2, 16))
 
 
 def test_obs_encoder_dropped_modality_has_no_parameters():

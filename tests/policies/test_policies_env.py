@@ -9,8 +9,8 @@ def test_collect_train_act_in_env(tmp_path):
     pytest.importorskip("zarr")
     import tacbench
     from tacbench.data import CollectConfig, collect
-    from tacbench.policies.runner import PolicyRunner, RunnerConfig
     from tacbench.policies.recipe import smoke
+    from tacbench.policies.runner import PolicyRunner, RunnerConfig
     from tacbench.policies.train import run
 
     opts = (("camera_size", (64, 64)),)

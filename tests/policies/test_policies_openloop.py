@@ -12,8 +12,8 @@ import numpy as np
 import torch
 from conftest import tiny_config
 
-from tacbench.policies.runner import PolicyRunner, RunnerConfig
 from tacbench.policies.checkpoint import load_policy
+from tacbench.policies.runner import PolicyRunner, RunnerConfig
 from tacbench.policies.train import TrainConfig, _dataset, run
 
 MAX_SMOOTH_ERROR = 0.2  # mean |sampled - stored| over dims 0-2, normalised actions in [-1, 1]

@@ -17,8 +17,8 @@ def test_one_demonstration_overfit_succeeds_closed_loop(tmp_path):
 
     import tacbench
     from tacbench.data import CollectConfig, EpisodeStore, collect
-    from tacbench.policies.runner import PolicyRunner
     from tacbench.policies.recipe import cpu
+    from tacbench.policies.runner import PolicyRunner
     from tacbench.policies.train import run
 
     torch.set_num_threads(1)

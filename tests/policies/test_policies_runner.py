@@ -6,8 +6,8 @@ import torch
 from conftest import tiny_config
 
 from tacbench.data.store import EpisodeStore
-from tacbench.policies.runner import PolicyRunner, RunnerConfig, corrupt_obs
 from tacbench.policies.checkpoint import load_policy
+from tacbench.policies.runner import PolicyRunner, RunnerConfig, corrupt_obs
 from tacbench.policies.train import TrainConfig, _dataset, run
 
 

@@ -138,8 +138,8 @@ def test_torchrun_two_processes_train_the_same_weights_as_one(tiny_store, tmp_pa
     a = load_file(str(latest_checkpoint(tmp_path / "one") / "model.safetensors"))
     b = load_file(str(latest_checkpoint(tmp_path / "two") / "model.safetensors"))
     assert a.keys() == b.keys()
-    moved = max(float((a[k] - load_file(str(tmp_path / "one" / "checkpoints" / "step_0000002" / "model.safetensors"))[k])
-                      .abs().max()) for k in a)
+    moved = max(float((a[k] - load_file(str(tmp_path / "one" / "checkpoints" / "step_0000002"
+                                            / "model.safetensors"))[k]).abs().max()) for k in a)
     assert moved > 1e-4  # the weights changed between steps 2 and 4 ...
     for k in a:  # ... identically in both runs
         torch.testing.assert_close(a[k], b[k], atol=2e-5, rtol=1e-4)

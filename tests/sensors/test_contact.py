@@ -2,8 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from tacbench.sensors import (TouchReader, add_tactile_pad, enable_mesh_touch, get_sensor, pad_grid,
-                              touch_warnings)
+from tacbench.sensors import TouchReader, add_tactile_pad, enable_mesh_touch, get_sensor, pad_grid, touch_warnings
 from tacbench.sensors.probe import build_probe_scene
 
 R15 = get_sensor("gelsight_r15")

@@ -71,7 +71,7 @@ def test_stable_and_penetration_bounded(env):
             for i in range(d.ncon):
                 c = d.contact[i]
                 pen = -c.dist
-                for k, ball in enumerate(balls):
+                for ball in balls:
                     if ball not in (c.geom1, c.geom2):
                         continue
                     other = c.geom2 if c.geom1 == ball else c.geom1

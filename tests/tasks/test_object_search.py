@@ -85,7 +85,8 @@ def test_expert_acts_on_touch_not_on_the_object_pose():
     b.reset(seed=0)
     place_object(b, 0.45, 0.085)  # on the last pass
     steps = 0
-    for steps in range(a.max_episode_steps):
+    for step in range(a.max_episode_steps):
+        steps = step
         act_a, act_b = a.expert_action(), b.expert_action()
         if a.task.expert_phase == "touch":  # a has just felt its object
             break

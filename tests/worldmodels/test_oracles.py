@@ -39,9 +39,9 @@ def test_clrs_with_oracle_goals_clearly_beats_random_goals(tmp_path):
     64x64. The IDM that also reads the current proprioception partly acts as a policy of the
     current state: with random goals it still opened the sliding door in 0, 3 and 5 of 8
     episodes (k = 8, three trainings) and 6 of 8 (k = 4), so the margin then says little about
-    the goals; without proprioception the action has to come from the current and goal frames. Measured (three training seeds, 8
-    episodes each): oracle 8/8 every time, random 0/8 every time, about 3 minutes on a loaded
-    2-core machine."""
+    the goals; without proprioception the action has to come from the current and goal frames.
+    Measured (three training seeds, 8 episodes each): oracle 8/8 every time, random 0/8 every
+    time, about 3 minutes on a loaded 2-core machine."""
     from tacbench.data import CollectConfig, collect
     from tacbench.envs import make
     from tacbench.worldmodels.models import model_config
@@ -151,8 +151,8 @@ def test_reachability_with_the_simulator_as_world_model_is_positive():
     horizon, m = 10, 4
     runner = SlippingExpert(env, proposal_twin, horizon, p_slip=0.05, seed=0)
     predict = reachability.SimulatorPredictor(twin=predictor_twin)
-    episodes = reachability.reachability_episodes(env, goal_env, runner, predict, [(0, e) for e in range(6)], m, horizon,
-                                                  env.unwrapped.max_episode_steps)
+    episodes = reachability.reachability_episodes(env, goal_env, runner, predict, [(0, e) for e in range(6)], m,
+                                                  horizon, env.unwrapped.max_episode_steps)
     stats = reachability.gain_stats(episodes, seeds=1)
     print(f"reachability {task}: S_base {stats['s_base']['mean']:.3f}, S_opt {stats['s_opt']['mean']:.3f}, "
           f"R {stats['reachability_gain']:+.3f}")

@@ -12,8 +12,8 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("zarr")
 pytest.importorskip("safetensors")
 
-from tacbench.worldmodels.models import WORLD_MODELS, build, model_config
 from tacbench.training.checkpoint import latest_checkpoint
+from tacbench.worldmodels.models import WORLD_MODELS, build, model_config
 from tacbench.worldmodels.train import WMTrainConfig, load_model, run
 
 TINY = {"base_channels": 4, "latent_channels": 4, "d": 16, "n_layers": 1, "n_heads": 2, "horizon": 3}

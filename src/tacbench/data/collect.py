@@ -135,7 +135,8 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True,
         unstable = bool(info["sim_unstable"])
         if unstable or terminated or truncated or (stop_on_success and info["success"]):
             break
-    arrays = {**{k: b[:t] for k, b in buf.items()}, "action": actions[:t], "reward": rewards[:t], "success": success[:t]}
+    arrays = {**{k: b[:t] for k, b in buf.items()}, "action": actions[:t], "reward": rewards[:t],
+              "success": success[:t]}
     summary = {"success": bool(info["success"]) and not unstable, "success_ever": bool(info["success_ever"]),
                "sim_unstable": unstable, "return": total, "steps": t}
     return arrays, summary

@@ -100,7 +100,8 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def __init__(self, cfg: DatasetConfig):
         if cfg.obs_horizon < 1 or cfg.action_horizon < 1:
-            raise ValueError(f"obs_horizon and action_horizon must be >= 1, got {cfg.obs_horizon}, {cfg.action_horizon}")
+            raise ValueError(f"obs_horizon and action_horizon must be >= 1, "
+                             f"got {cfg.obs_horizon}, {cfg.action_horizon}")
         if cfg.norm_mode not in ("minmax", "meanstd"):
             raise ValueError(f"norm_mode must be 'minmax' or 'meanstd', got {cfg.norm_mode!r}")
         self.cfg = cfg
@@ -125,7 +126,8 @@ class WindowDataset(torch.utils.data.Dataset):
         unknown = [k for k in keys if k not in store.observation_keys]
         if unknown:
             raise ValueError(f"unknown observation keys {unknown}; the store has {store.observation_keys}")
-        bad_resize = [k for k in cfg.resize if k not in keys or kind_of(feats[k]["shape"], feats[k]["dtype"]) == "low_dim"]
+        bad_resize = [k for k in cfg.resize
+                      if k not in keys or kind_of(feats[k]["shape"], feats[k]["dtype"]) == "low_dim"]
         if bad_resize:
             raise ValueError(f"resize keys {bad_resize} are not image/map keys among {keys}")
         self.obs_keys = keys

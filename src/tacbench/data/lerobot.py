@@ -212,7 +212,8 @@ def run(cfg: ExportConfig) -> dict[str, Any]:
             columns["task_index"].append(np.zeros(n, np.int64))
             ep_stats = {k: _stats.aggregate([{k: rec.attrs["stats"][k]}])[k] for k in feats}
             for k in feats:
-                name = {"action": "action", "reward": "next.reward", "success": "next.success"}.get(k) or _name(k, kinds[k])
+                name = ({"action": "action", "reward": "next.reward", "success": "next.success"}.get(k)
+                        or _name(k, kinds[k]))
                 for stat, v in _lerobot_stats(ep_stats[k], kinds[k], dims.get(k, 1)).items():
                     row[f"stats/{name}/{stat}"] = v
             row["meta/episodes/chunk_index"] = 0
@@ -269,5 +270,5 @@ def run(cfg: ExportConfig) -> dict[str, Any]:
                      "seeds": [r.seed for r in recs], "tacbench_version": store.meta.get("tacbench_version")},
     }
     (out / "meta" / "info.json").write_text(json.dumps(info, indent=2))
-    return {"out": str(out), "episodes": len(recs), "frames": offset, "video_keys": [_name(k, "image") for k in video_keys],
-            "repo_id": info["tacbench"]["repo_id"]}
+    return {"out": str(out), "episodes": len(recs), "frames": offset,
+            "video_keys": [_name(k, "image") for k in video_keys], "repo_id": info["tacbench"]["repo_id"]}

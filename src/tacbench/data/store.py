@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
+from tacbench._io import atomic_write_text
 from tacbench.data import stats as _stats
 
 FORMAT = "tacbench.episodes"
@@ -136,12 +137,6 @@ class EpisodeRecord:
     attrs: Mapping[str, Any]
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _read_json(path: Path, what: str) -> dict[str, Any]:
     try:
         return json.loads(path.read_text())
@@ -203,7 +198,8 @@ class EpisodeStore:
         node = _read_json(root / "zarr.json", f"dataset {root}")
         meta = node.get("attributes", {})
         if node.get("zarr_format") != 3 or meta.get("format") != FORMAT:
-            raise StoreError(f"{root} is a zarr store but not a Tac-Bench episode store (format={meta.get('format')!r})")
+            raise StoreError(f"{root} is a zarr store but not a Tac-Bench episode store "
+                             f"(format={meta.get('format')!r})")
         if int(meta.get("format_version", 0)) > FORMAT_VERSION:
             raise StoreError(
                 f"{root} was written by a newer tacbench (store format {meta.get('format_version')}, this "
@@ -236,11 +232,14 @@ class EpisodeStore:
                 )
             store._ensure_group_nodes()
             return store
+        if root.is_symlink() and not root.exists():  # e.g. a relative link copied elsewhere
+            raise StoreError(f"{root} is a symbolic link to {os.readlink(root)}, which does not exist")
         if root.exists() and any(root.iterdir()):
-            raise StoreError(f"{root} exists, is not empty and is not a Tac-Bench episode store; refusing to write into it")
+            raise StoreError(f"{root} exists, is not empty and is not a Tac-Bench episode store; "
+                             "refusing to write into it")
         root.mkdir(parents=True, exist_ok=True)
         node = {"zarr_format": 3, "node_type": "group", "attributes": meta}
-        _atomic_write_text(root / "zarr.json", json.dumps(node, indent=2))
+        atomic_write_text(root / "zarr.json", json.dumps(node, indent=2))
         store = cls(root, meta)
         store._ensure_group_nodes()
         return store
@@ -251,7 +250,7 @@ class EpisodeStore:
         (self.root / "episodes").mkdir(exist_ok=True)
         node = self.root / "episodes" / "zarr.json"
         if not node.exists():
-            _atomic_write_text(node, json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}}, indent=2))
+            atomic_write_text(node, json.dumps({"zarr_format": 3, "node_type": "group", "attributes": {}}, indent=2))
 
     # --- metadata -----------------------------------------------------------------------------
     @property
@@ -331,7 +330,8 @@ class EpisodeStore:
         group = zarr.open_group(str(rec.path / "data"), mode="r", zarr_format=3)
         return {key: group[key] for key in self.features}
 
-    def read_episode(self, rec: EpisodeRecord, keys: Sequence[str] | None = None, verify: bool = True) -> dict[str, np.ndarray]:
+    def read_episode(self, rec: EpisodeRecord, keys: Sequence[str] | None = None,
+                     verify: bool = True) -> dict[str, np.ndarray]:
         """All frames of one stored episode as numpy arrays, checked against the checksums
         recorded when it was written (a mismatch raises :class:`StoreError`). ``verify=False``
         skips the check, a blake2b pass over the bytes read: 1.11-1.15x the read time of a
@@ -505,7 +505,8 @@ def commit_episode(root: Path, attempt: int, arrays: Mapping[str, np.ndarray] | 
         missing = set(features) - set(arrays)
         extra = set(arrays) - set(features)
         if missing or extra:
-            raise StoreError(f"episode arrays do not match the store's keys (missing {sorted(missing)}, extra {sorted(extra)})")
+            raise StoreError(f"episode arrays do not match the store's keys "
+                             f"(missing {sorted(missing)}, extra {sorted(extra)})")
         length = len(arrays["action"])
         for key, feat in features.items():
             a = arrays[key]

@@ -33,7 +33,8 @@ def episode_observations(cfg: VideoConfig) -> tuple[list[dict[str, np.ndarray]],
     store = EpisodeStore.open(cfg.path)
     recs = store.episodes()
     if not 0 <= cfg.episode < len(recs):
-        raise ValueError(f"episode {cfg.episode} out of range: {store.root} stores {len(recs)} episodes (0..{len(recs) - 1})")
+        raise ValueError(f"episode {cfg.episode} out of range: {store.root} stores {len(recs)} episodes "
+                         f"(0..{len(recs) - 1})")
     rec = recs[cfg.episode]
     keys = [k for k in store.observation_keys if len(store.features[k]["shape"]) >= 2]
     if not keys:

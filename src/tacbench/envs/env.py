@@ -263,7 +263,8 @@ class TacBenchEnv(gym.Env):
         env is put back exactly as it was before the call and the error is raised."""
         if not isinstance(state, dict):
             raise TypeError(f"state must be a dict from get_state(), got {type(state).__name__}")
-        missing = sorted({"physics", "task", "touch", "elapsed", "held", "success_ever", "unstable", "rng"} - set(state))
+        missing = sorted({"physics", "task", "touch", "elapsed", "held", "success_ever", "unstable", "rng"}
+                         - set(state))
         if missing:
             raise ValueError(f"state lacks entries {missing}")
         before = self._snapshot()

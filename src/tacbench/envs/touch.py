@@ -94,7 +94,8 @@ class Touch:
         self._last = {"depth": reading.depth, "shear": shear, "normal_force": reading.normal_force}
         self.penetration_m = reading.depth.reshape(len(SIDES), -1).max(axis=1)
         if self.sensor.kind == "pressure":
-            images, self._last["counts"] = sensors.render_pressure(self.sensor, reading.depth, rng, reading.normal_force)
+            images, self._last["counts"] = sensors.render_pressure(self.sensor, reading.depth, rng,
+                                                                   reading.normal_force)
         else:
             images = sensors.render_tactile(self.sensor, reading.depth, shear, rng, reading.normal_force)
         return {f"tactile_{side}": images[i] for i, side in enumerate(SIDES)}

@@ -97,7 +97,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_eval)
 
-    p = sub.add_parser("report", help="results -> Table 2 (policies: tasks x architectures) and Tables 3-5 (world models), Markdown and CSV")
+    p = sub.add_parser("report", help="results -> Table 2 (policies: tasks x architectures) and Tables 3-5 "
+                                      "(world models), Markdown and CSV")
     p.add_argument("results", nargs="+", help="results JSON files or directories holding them")
     p.add_argument("--out-md", default=None, help="write the Markdown table here")
     p.add_argument("--out-csv", default=None, help="write the CSV table here")

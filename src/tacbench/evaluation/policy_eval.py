@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
+from tacbench._io import atomic_write_text
 from tacbench._protocol import (  # noqa: F401  (re-exported: the protocol of `tacbench eval`)
     CI_METHOD,
     EVAL_SEED_ENTROPY,
@@ -212,8 +213,9 @@ def _resolve(cfg: EvalConfig) -> dict[str, Any]:
         env.close()
     out = Path(cfg.out) if cfg.out else run / f"eval_{task}_{sensor}.json"
     return {"run": str(run), "task": task, "sensor": sensor, "env_options": [list(p) for p in env_options],
-            "policy": train_cfg.policy, "label": _variant_label(train_cfg.policy, train_cfg.policy_cfg, cfg.corrupt,
-                                                                  tuple(m for m, keys in modality_keys(spec).items() if keys)),
+            "policy": train_cfg.policy,
+            "label": _variant_label(train_cfg.policy, train_cfg.policy_cfg, cfg.corrupt,
+                                    tuple(m for m, keys in modality_keys(spec).items() if keys)),
             "checkpoint_step": info["step"], "max_steps": max_steps, "fps": fps, "n_action_steps": n_act,
             "corrupt": [list(p) for p in cfg.corrupt], "device": cfg.device, "out": str(out),
             "video_dir": str(out.with_name(out.stem + "_videos")), "train_seeds": train_seeds}
@@ -244,8 +246,8 @@ class _Worker:
 
 def _episode(worker: _Worker, job: tuple[int, int, bool]) -> dict[str, Any]:
     """Run episode ``e`` of evaluation seed ``s`` (optionally recording a video)."""
-    from tacbench.video import compose_frame, write_video
     from tacbench.policies.runner import PolicyRunner, RunnerConfig
+    from tacbench.video import compose_frame, write_video
 
     s, e, record = job
     spec, env, info = worker.spec, worker.env, worker.info
@@ -309,7 +311,8 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     jobs = [(s, e, e < cfg.video_episodes) for s in range(cfg.seeds) for e in range(cfg.episodes)]
     t0 = time.perf_counter()
     episodes: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), desc=f"eval {res['label']} on {res['task']}/{res['sensor']}", unit="ep") if tqdm else None
+    bar = (tqdm(total=len(jobs), desc=f"eval {res['label']} on {res['task']}/{res['sensor']}", unit="ep")
+           if tqdm else None)
     pool = open_pool(cfg.backend, cfg.workers, _episode, spec, init=_Worker, timeout_s=cfg.episode_timeout_s,
                      ray_address=cfg.ray_address, purpose="the Ray evaluation backend")
     try:
@@ -346,8 +349,6 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     }
     out = Path(res["out"])
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(results, indent=2))
-    tmp.replace(out)
+    atomic_write_text(out, json.dumps(results, indent=2))
     results["out"] = str(out)
     return results

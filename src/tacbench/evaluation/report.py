@@ -74,7 +74,8 @@ def load_results(paths: str | Path | Iterable[str | Path], protocols: tuple[str,
         data["_path"] = str(f)
         out.append(data)
     if not out and strict:
-        raise ValueError(f"no evaluation results ({' or '.join(protocols)}) found in {', '.join(map(str, sorted(given)))}")
+        raise ValueError(f"no evaluation results ({' or '.join(protocols)}) found in "
+                         f"{', '.join(map(str, sorted(given)))}")
     return out
 
 
@@ -195,11 +196,11 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         md.append(f"| {m} | {_num(f)} | {_num(tf, '{:.2f}')} | {_num(None if c is None else 100 * c)} | "
                   f"{_num(None if g is None else 100 * g, '{:+.1f}')} |")
         rows.append(["table3", m, "mean", f, tf, c, g])
-    for title, get, fmt in (("Table 4: CLRS per task, % (mean ± std over seeds).", lambda r: _pct(r.get("clrs")), None),
-                            ("Table 5: reachability gain R = S_opt - S_base per task, % points.",
-                             lambda r: MISSING if gain(r) is None else
-                             f"{100 * gain(r):+.1f} ({100 * r['reachability']['s_base']['mean']:.0f} → "
-                             f"{100 * r['reachability']['s_opt']['mean']:.0f})", None)):
+    for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds).", lambda r: _pct(r.get("clrs")), None),
+                          ("Table 5: reachability gain R = S_opt - S_base per task, % points.",
+                           lambda r: MISSING if gain(r) is None else
+                           f"{100 * gain(r):+.1f} ({100 * r['reachability']['s_base']['mean']:.0f} → "
+                           f"{100 * r['reachability']['s_opt']['mean']:.0f})", None)):
         md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")

@@ -24,7 +24,8 @@ def load_policy(run: str | Path, ema: bool = True, device: str = "cpu", checkpoi
         spec = FeatureSpec.from_dict(info["feature_spec"])
         normalizer = Normalizer.from_dict(info["normalizer"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{run / CONFIG_FILE}: not a policy run configuration ({type(exc).__name__}: {exc})") from exc
+        raise CheckpointError(f"{run / CONFIG_FILE}: not a policy run configuration "
+                              f"({type(exc).__name__}: {exc})") from exc
     path = checkpoint_dir(run, checkpoint) if checkpoint else latest_checkpoint(run)
     if path is None:
         raise CheckpointError(f"{run} has no checkpoint yet")

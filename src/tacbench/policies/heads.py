@@ -34,8 +34,10 @@ class FiLMBlock(nn.Module):
 
     def __init__(self, cin: int, cout: int, cond_dim: int, kernel: int, groups: int = 8):
         super().__init__()
-        self.conv1 = nn.Sequential(nn.Conv1d(cin, cout, kernel, padding=kernel // 2), group_norm(cout, groups), nn.Mish())
-        self.conv2 = nn.Sequential(nn.Conv1d(cout, cout, kernel, padding=kernel // 2), group_norm(cout, groups), nn.Mish())
+        self.conv1 = nn.Sequential(nn.Conv1d(cin, cout, kernel, padding=kernel // 2), group_norm(cout, groups),
+                                   nn.Mish())
+        self.conv2 = nn.Sequential(nn.Conv1d(cout, cout, kernel, padding=kernel // 2), group_norm(cout, groups),
+                                   nn.Mish())
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
         self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
@@ -66,7 +68,7 @@ class UNet1D(nn.Module):
         self.mid = nn.ModuleList([FiLMBlock(down_dims[-1], down_dims[-1], c, kernel) for _ in range(2)])
         self.up = nn.ModuleList()
         rev = list(reversed(down_dims))
-        for i, (a, b) in enumerate(itertools.pairwise(rev)):
+        for a, b in itertools.pairwise(rev):
             self.up.append(nn.ModuleList([nn.ConvTranspose1d(a, a, 4, 2, 1), FiLMBlock(a + b, b, c, kernel),
                                           FiLMBlock(b, b, c, kernel)]))
         self.final = nn.Sequential(nn.Conv1d(down_dims[0], down_dims[0], kernel, padding=kernel // 2),

@@ -128,9 +128,9 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10,
                                                             prediction="sample"),
-                      data=data, out=out, preset="cpu", steps=CPU_STEPS.get(policy, 3000), batch_size=64, lr=1e-3, warmup_steps=200,
-                      ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32), checkpoint_every=1000,
-                      n_action_steps=8)
+                      data=data, out=out, preset="cpu", steps=CPU_STEPS.get(policy, 3000), batch_size=64, lr=1e-3,
+                      warmup_steps=200, ema_decay=0.995, camera_size=(32, 32), tactile_size=(24, 32),
+                      checkpoint_every=1000, n_action_steps=8)
     return dataclasses.replace(cfg, **overrides)
 
 

@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contact import (PadHandle, TouchReader, TouchReading, add_tactile_pad, enable_mesh_touch,
-                      pad_grid, touch_warnings)
+from .contact import PadHandle, TouchReader, TouchReading, add_tactile_pad, enable_mesh_touch, pad_grid, touch_warnings
 from .optical import reference_image, render_optical
 from .pressure import pressure_to_force, render_pressure
 from .shear import ShearTracker

@@ -143,7 +143,8 @@ class SensorSpec:
                     raise bad("marker_radius_mm", "must be positive when there are markers")
                 pitch = min(self.pad_size_mm[0] / self.marker_grid[1], self.pad_size_mm[1] / self.marker_grid[0])
                 if 2 * self.marker_radius_mm >= pitch:
-                    raise bad("marker_radius_mm", f"{self.marker_radius_mm} makes markers overlap (pitch {pitch:.3f} mm)")
+                    raise bad("marker_radius_mm",
+                              f"{self.marker_radius_mm} makes markers overlap (pitch {pitch:.3f} mm)")
         else:  # pressure
             if len(self.image_shape) != 2:
                 raise bad("image_shape", f"must be (rows, cols) for a pressure sensor, got {self.image_shape}")

@@ -137,7 +137,8 @@ def posture_torque(
     y = np.empty(6)
     mujoco.mju_cholSolve(y, op_inv, minv_jt.T @ tau)
     tau -= jac.T @ y
-    tau += cfg.k_limit * (np.maximum(0.0, (lower + cfg.limit_margin) - q) - np.maximum(0.0, q - (upper - cfg.limit_margin)))
+    tau += cfg.k_limit * (np.maximum(0.0, (lower + cfg.limit_margin) - q)
+                          - np.maximum(0.0, q - (upper - cfg.limit_margin)))
     return tau
 
 

@@ -162,7 +162,8 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0)) -
         parent = body
 
     # Flange and hand: the real hand is mounted rotated by -45 deg about the flange axis.
-    hand = parent.add_body(name="panda_hand", pos=[0, 0, FLANGE_D], quat=axis_angle_quat((0, 0, 1), -np.pi / 4).tolist())
+    hand = parent.add_body(name="panda_hand", pos=[0, 0, FLANGE_D],
+                           quat=axis_angle_quat((0, 0, 1), -np.pi / 4).tolist())
     hand.gravcomp = 1.0
     palm = hand.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.025, 0.09, 0.03], pos=[0, 0, 0.03], rgba=white)
     palm.mass = HAND_MASS

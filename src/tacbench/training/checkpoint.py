@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from tacbench._deps import require
+from tacbench._io import atomic_write_text
 
 torch = require("torch", "checkpoints")
 
@@ -144,7 +145,5 @@ def save_checkpoint(run: str | Path, step: int, write: Callable[[Path], None]) -
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
-    pointer_tmp = ck / f".latest.{uuid.uuid4().hex[:8]}"
-    pointer_tmp.write_text(name)
-    os.replace(pointer_tmp, ck / "latest")
+    atomic_write_text(ck / "latest", name)
     return final

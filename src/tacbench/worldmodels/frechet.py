@@ -253,7 +253,8 @@ def tactile_fd(
     f_real = tactile_features(real, time_bins, grid)
     f_fake = tactile_features(fake, time_bins, grid)
     if f_real.shape[1] != f_fake.shape[1]:
-        raise ValueError(f"real and fake sequences give different feature sizes ({f_real.shape[1]} vs {f_fake.shape[1]})")
+        raise ValueError(f"real and fake sequences give different feature sizes "
+                         f"({f_real.shape[1]} vs {f_fake.shape[1]})")
     if standardize:
         center = f_real.mean(axis=0)
         scale = np.maximum(f_real.std(axis=0, ddof=1) if f_real.shape[0] > 1 else 0.0, min_scale)

@@ -44,6 +44,7 @@ from tacbench.worldmodels import MODELS, WORLD_MODELS
 
 torch = require("torch", "world models")
 from tacbench._torch import dense  # noqa: E402  (after the helpful ImportError above)
+
 nn = torch.nn
 
 CAMERA_KEY = "rgb"
@@ -77,7 +78,8 @@ class WorldModelConfig:
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {FUSIONS}, got {self.fusion!r}")
         if self.horizon < 1 or self.d % self.n_heads:
-            raise ValueError(f"need horizon >= 1 and d divisible by n_heads, got {self.horizon}, {self.d}/{self.n_heads}")
+            raise ValueError(f"need horizon >= 1 and d divisible by n_heads, "
+                             f"got {self.horizon}, {self.d}/{self.n_heads}")
 
 
 @dataclass(frozen=True)
@@ -261,7 +263,8 @@ class LatentWorldModel(nn.Module):
     def __init__(self, cfg: WorldModelConfig, spec: FeatureSpec):
         super().__init__()
         if CAMERA_KEY not in spec.obs:
-            raise ValueError(f"a world model needs the camera observation {CAMERA_KEY!r}; the data has {sorted(spec.obs)}")
+            raise ValueError(f"a world model needs the camera observation {CAMERA_KEY!r}; "
+                             f"the data has {sorted(spec.obs)}")
         self.cfg, self.spec = cfg, spec
         self.action_dim = spec.action.shape[0]
         self.tactile_keys = tuple(k for k in TACTILE_KEYS if k in spec.obs) if cfg.fusion != "none" else ()

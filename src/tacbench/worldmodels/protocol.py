@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from tacbench._deps import require
+from tacbench._io import atomic_write_text
 
 PROTOCOL = "tacbench-wm-v1"
 METRICS = ("fvd", "clrs", "reachability")
@@ -121,9 +122,9 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     out = Path(cfg.out) if cfg.out else Path(cfg.model) / f"wm_eval_{task}_{sensor}.json"
     tqdm = require("tqdm", "progress bars").tqdm if cfg.progress else None
     res: dict[str, Any] = {"protocol": PROTOCOL, "model": info["name"], "run": str(cfg.model), "task": task,
-                           "sensor": sensor, "checkpoint_step": info["step"], "env_options": sorted(env_options.items()),
-                           "metrics": list(cfg.metrics), "fvd": None, "tactile_fd": None, "clrs": None,
-                           "reachability_gain": None}
+                           "sensor": sensor, "checkpoint_step": info["step"],
+                           "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
+                           "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
     if "fvd" in cfg.metrics:
         from tacbench.worldmodels.prediction import measure_fvd
 
@@ -172,8 +173,6 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         env.close()
     res["wall_s"] = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(res, indent=2))
-    tmp.replace(out)
+    atomic_write_text(out, json.dumps(res, indent=2))
     res["out"] = str(out)
     return res
