@@ -35,10 +35,3 @@ def test_write_video_gif_and_mp4_round_trip(tmp_path):
     assert len(mp4) == 3 and np.asarray(mp4[0]).shape[:2] == (8, 10)  # even sizes for yuv420p
     with pytest.raises(ValueError, match="no frames"):
         write_video([], tmp_path / "empty.gif", fps=10)
-
-
-def test_evaluation_video_is_the_same_code():
-    from tacbench import video
-    from tacbench.evaluation import video as evaluation_video
-
-    assert evaluation_video.compose_frame is video.compose_frame and evaluation_video.write_video is video.write_video

@@ -18,4 +18,7 @@ cfg = TrainConfig(policy=policy, policy_cfg=tiny_config(policy), data=store, out
                   lr=1e-3, warmup_steps=2, ema_decay=0.9, action_horizon=8, checkpoint_every=2, log_every=1,
                   progress=False, device="cpu")
 summary = run(dataclasses.replace(cfg))
-print("world_size", summary["world_size"], "rank", summary["rank"])
+# One write per rank (a line under PIPE_BUF is atomic): print(a, b, ...) writes its pieces one
+# by one, and two ranks sharing the pipe interleaved them ("world_sizeworld_size 2 rank 0").
+sys.stdout.write(f"world_size {summary['world_size']} rank {summary['rank']}\n")
+sys.stdout.flush()

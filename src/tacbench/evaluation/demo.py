@@ -8,7 +8,7 @@ from typing import Any
 
 from tacbench._deps import require
 from tacbench.envs import make
-from tacbench.evaluation.video import compose_frame, write_video
+from tacbench.video import compose_frame, write_video
 
 
 @dataclass(frozen=True)
