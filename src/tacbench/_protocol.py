@@ -1,5 +1,11 @@
-"""The frozen evaluation seeds and the success statistics shared by ``tacbench eval`` and the
-world-model protocol (``tacbench wm eval``); see :mod:`tacbench.evaluation.policy_eval`."""
+"""The seed rules, in one place: collection attempts (``derive_seed``, ``tacbench collect``) and
+the frozen evaluation seeds (``eval_env_seed``), with the success statistics shared by
+``tacbench eval`` and the world-model protocol (``tacbench wm eval``); see
+:mod:`tacbench.data.collect` and :mod:`tacbench.evaluation.policy_eval`.
+
+The two streams cannot meet by construction: a collection seed hashes two entropy words
+(base seed, attempt), an evaluation seed three with a fixed first word, so they coincide only by
+a 2^-32 chance per pair (``tacbench eval`` also counts overlaps with the training store)."""
 
 from __future__ import annotations
 
@@ -8,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+COLLECT_SEED_RULE = "numpy.random.SeedSequence([base_seed, attempt]).generate_state(1, uint32)[0]"
 EVAL_SEED_ENTROPY = 0x7AC_E7A1  # fixed forever for PROTOCOL v1
 EVAL_SEED_RULE = "numpy.random.SeedSequence([0x7ACE7A1, seed_index, episode_index]).generate_state(1, uint32)[0]"
 CI_METHOD = "t-interval over per-seed success rates: mean +- t(0.975, n-1) * std(ddof=1) / sqrt(n), clipped to [0, 1]"
@@ -15,6 +22,14 @@ CI_METHOD = "t-interval over per-seed success rates: mean +- t(0.975, n-1) * std
 _T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
          2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
          2.045, 2.042)
+
+
+def derive_seed(base_seed: int, attempt: int) -> int:
+    """Seed of attempt ``attempt`` of a collection with ``base_seed`` (independent of task,
+    sensor and worker count, so every sensor's dataset of a task replays the same scenes)."""
+    if base_seed < 0 or attempt < 0:
+        raise ValueError(f"seeds and attempts must be >= 0, got base_seed={base_seed}, attempt={attempt}")
+    return int(np.random.SeedSequence([int(base_seed), int(attempt)]).generate_state(1, np.uint32)[0])
 
 
 def eval_env_seed(seed_index: int, episode: int) -> int:

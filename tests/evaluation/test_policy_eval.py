@@ -136,7 +136,7 @@ def test_an_episode_past_the_timeout_stops_the_evaluation(tiny_run):
 
 
 def test_seed_protocol_is_frozen_and_disjoint_from_collection():
-    from tacbench.data.store import derive_seed
+    from tacbench.data import derive_seed
 
     assert eval_env_seed(0, 0) == int(np.random.SeedSequence([0x7ACE7A1, 0, 0]).generate_state(1, np.uint32)[0])
     evals = {eval_env_seed(s, e) for s in range(3) for e in range(50)}

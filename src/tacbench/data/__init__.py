@@ -8,11 +8,12 @@ The torch training dataset (``WindowDataset``) needs the ``torch`` extra; it is 
 first use.
 """
 
+from tacbench._protocol import derive_seed
 from tacbench.data.collect import CollectConfig, run_expert_episode
 from tacbench.data.collect import run as collect
 from tacbench.data.features import Feature, FeatureSpec
 from tacbench.data.stats import Normalizer
-from tacbench.data.store import EpisodeRecord, EpisodeStore, StoreError, derive_seed
+from tacbench.data.store import EpisodeRecord, EpisodeStore, StoreError
 
 _LAZY = {
     "DatasetConfig": "tacbench.data.dataset",

@@ -23,13 +23,12 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
+from tacbench._protocol import COLLECT_SEED_RULE, derive_seed
 from tacbench.data.store import (
-    SEED_RULE,
     EpisodeStore,
     StoreError,
     commit_episode,
     damage_report,
-    derive_seed,
     features_from_space,
 )
 from tacbench.jobs import BACKENDS, open_pool
@@ -242,7 +241,7 @@ def dataset_meta(cfg: CollectConfig) -> dict[str, Any]:
             "fps": float(env.metadata["render_fps"]),
             "max_episode_steps": int(u.max_episode_steps),
             "base_seed": cfg.base_seed,
-            "seed_rule": SEED_RULE,
+            "seed_rule": COLLECT_SEED_RULE,
             "stop_on_success": cfg.stop_on_success,
             "keep_failures": cfg.keep_failures,
             "expert": expert,

@@ -65,17 +65,6 @@ def _zarr():
     return require("zarr", "the episode store (zarr v3)")
 
 
-def derive_seed(base_seed: int, attempt: int) -> int:
-    """Seed of attempt ``attempt`` of a collection with ``base_seed`` (independent of task,
-    sensor and worker count, so every sensor's dataset of a task replays the same scenes)."""
-    if base_seed < 0 or attempt < 0:
-        raise ValueError(f"seeds and attempts must be >= 0, got base_seed={base_seed}, attempt={attempt}")
-    return int(np.random.SeedSequence([int(base_seed), int(attempt)]).generate_state(1, np.uint32)[0])
-
-
-SEED_RULE = "numpy.random.SeedSequence([base_seed, attempt]).generate_state(1, uint32)[0]"
-
-
 def jsonable(obj: Any) -> Any:
     """Tuples -> lists, numpy scalars/arrays -> Python, recursively (for attrs and identity)."""
     if isinstance(obj, Mapping):

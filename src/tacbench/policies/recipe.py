@@ -84,7 +84,7 @@ def _policy_cfg(policy: str, encoder: EncoderConfig, down_dims: tuple[int, ...],
 
 
 def smoke(policy: str = "early_fusion", data: str = "", out: str = "", **overrides) -> TrainConfig:
-    """Learns something on a CPU in minutes (DESIGN.md): 1/8-width ResNet-18 encoders, 32x32
+    """Learns something on a CPU in minutes (benchmarks/RESULTS.md, "Policies"): 1/8-width ResNet-18 encoders, 32x32
     camera, 24x32 optical tactile, a 32-64-128 UNet (2-layer transformers), batch 64."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(2, 2, 2, 2), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10),
