@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# CPU Table 2 with the `cpu` recipe: per task, a noise-injected FlexiTac collection with the
+# CPU Table 2 with the `cpu` recipe: per task, a noise-injected FlexiTac collection (DEMOS
+# demonstrations, or the task's DEMOS_PER_TASK entry) with the
 # visible state and no camera; every architecture trained with the `cpu` preset; the touch
 # ablation (--modalities proprio: state + proprio only) for ABLATE policies; 3 seeds x EPS
 # episodes each. Resumable: rerun the same command to continue. Finished collections are
@@ -13,6 +14,9 @@ OUT=${1:-runs/table2_cpu}
 EPS=${2:-20}
 export OUT EPS
 export DEMOS=${DEMOS:-100} NOISE=${NOISE:-0.1} SENSOR=${SENSOR:-flexitac} STEPS=${STEPS:-}
+# Tasks collected with more demonstrations than DEMOS (measured with the transformer: peg 0/60 at
+# 100 and 5/60 at 300, bulb 6/60 and 8/60; benchmarks/RESULTS.md).
+DEMOS_PER_TASK=${DEMOS_PER_TASK:-"peg_insertion=300 bulb_assembly=300"}
 TASKS=${TASKS:-"stack_cube peg_insertion usb_insertion gears_assembly bulb_assembly ball_classification"}
 POLICIES=${POLICIES:-"transformer early_fusion cma cp"}
 ABLATE=${ABLATE:-"transformer"}
@@ -20,9 +24,15 @@ JOBS=${JOBS:-2}
 export OMP_NUM_THREADS=1
 mkdir -p "$OUT"
 
+demos_for() {  # demos_for TASK: its entry in DEMOS_PER_TASK, else DEMOS
+  local n=$DEMOS kv
+  for kv in $DEMOS_PER_TASK; do [ "${kv%%=*}" = "$1" ] && n=${kv#*=}; done
+  echo "$n"
+}
+
 for t in $TASKS; do
   mkdir -p "$OUT/$t"
-  tacbench collect --task "$t" --sensor "$SENSOR" --episodes "$DEMOS" --workers "$JOBS" --action-noise "$NOISE" \
+  tacbench collect --task "$t" --sensor "$SENSOR" --episodes "$(demos_for "$t")" --workers "$JOBS" --action-noise "$NOISE" \
     --env-option obs_state=True --env-option observe_rgb=False --out "$OUT/$t/data" --no-progress \
     > "$OUT/$t/collect.json" 2> "$OUT/$t/collect.log"
 done
