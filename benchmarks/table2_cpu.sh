@@ -17,7 +17,7 @@ export DEMOS=${DEMOS:-100} NOISE=${NOISE:-0.1} SENSOR=${SENSOR:-flexitac} STEPS=
 # Tasks collected with more demonstrations than DEMOS (measured with the transformer: peg 0/60 at
 # 100 and 5/60 at 300, bulb 6/60 and 8/60; benchmarks/RESULTS.md).
 DEMOS_PER_TASK=${DEMOS_PER_TASK:-"peg_insertion=300 bulb_assembly=300"}
-TASKS=${TASKS:-"stack_cube peg_insertion usb_insertion gears_assembly bulb_assembly ball_classification"}
+TASKS=${TASKS:-"stack_cube peg_insertion usb_insertion gears_assembly bulb_assembly ball_classification object_search"}
 POLICIES=${POLICIES:-"transformer early_fusion cma cp"}
 ABLATE=${ABLATE:-"transformer"}
 JOBS=${JOBS:-2}
