@@ -104,24 +104,28 @@ def _die_with_parent() -> None:
 _CONTEXT: dict[str, Any] = {}  # per worker process: the pool it serves and its context
 
 
-def _call(token: str, fn: Callable, init: Callable | None, spec: Any, job: Any) -> Any:
-    """Run one job in this worker, building its context on the pool's first job (a Ray worker
-    process may serve several pools in turn; the previous pool's context is closed)."""
+def _context(token: str, init: Callable | None, spec: Any) -> Any:
+    """This worker's context for the pool ``token``, built on first use (a Ray worker process
+    may serve several pools in turn; the previous pool's context is closed)."""
     if _CONTEXT.get("token") != token:
         old = _CONTEXT.pop("context", None)
         _CONTEXT.clear()
         if hasattr(old, "close"):
             old.close()
-        context = init(spec) if init is not None else spec
-        _CONTEXT.update(token=token, context=context)
-    return fn(_CONTEXT["context"], job)
+        _CONTEXT.update(token=token, context=init(spec) if init is not None else spec)
+    return _CONTEXT["context"]
+
+
+def _call(token: str, fn: Callable, init: Callable | None, spec: Any, job: Any) -> Any:
+    """Run one job in this worker."""
+    return fn(_context(token, init, spec), job)
 
 
 def _process_worker(conn, token: str, fn: Callable, init: Callable | None, spec: Any) -> None:
     _die_with_parent()
     failed = ""
     try:  # build the context before the first job, so that no job's time limit pays for it
-        _call(token, lambda context, job: None, init, spec, None)
+        _context(token, init, spec)
     except Exception:  # noqa: BLE001  (every job of this worker reports it)
         failed = f"building the worker's context raised:\n{traceback.format_exc(limit=8)}"
     conn.send(("ready", None))  # a job's time limit runs from here
