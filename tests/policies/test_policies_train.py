@@ -145,3 +145,9 @@ def test_torchrun_two_processes_train_the_same_weights_as_one(tiny_store, tmp_pa
         torch.testing.assert_close(a[k], b[k], atol=2e-5, rtol=1e-4)
     rows = list(csv.DictReader((tmp_path / "two" / "loss.csv").open()))
     assert [int(r["step"]) for r in rows] == [1, 2, 3, 4]
+
+
+def test_a_run_without_steps_is_refused_before_writing_anything(tiny_store, tmp_path):
+    with pytest.raises(ValueError, match="steps must be >= 1, got 0"):
+        run(_cfg(tiny_store, tmp_path / "run", steps=0))
+    assert not (tmp_path / "run").exists()

@@ -63,8 +63,6 @@ def run(cfg: TrainConfig) -> dict[str, Any]:
     cfg = _resolved(cfg)
     if not cfg.data or not cfg.out:
         raise ValueError("TrainConfig needs data (an episode store) and out (a run directory)")
-    if cfg.steps < 1:
-        raise ValueError(f"steps must be >= 1, got {cfg.steps}")
     env = setup(cfg.device, cfg.batch_size)
     ds = _dataset(cfg)
     spec, normalizer = ds.feature_spec, ds.normalizer
