@@ -7,9 +7,29 @@ scaled to those masses (an approximation: the real links are not capsules).
 The camera draws these capsules, or with ``visual="mesh"`` the Franka visual meshes on the same
 link frames (:mod:`tacbench.sim.visual`; the physics is the same either way).
 
-The gripper is ours: a box palm and two fingers on prismatic joints, each driven by a force-limited
-position actuator with a shared command. Each finger carries a *pad* on its inner face whose size comes from the tactile
+The gripper is ours: a box palm and two fingers on prismatic joints, each driven by a speed- and
+force-limited actuator with a shared command. Each finger carries a *pad* on its inner face whose size comes from the tactile
 sensor; the pad frame is the mounting point for that sensor.
+
+Finger drive (a model of a speed-limited, current-limited gripper motor): each finger actuator is a
+MuJoCo ``intvelocity`` servo. The command is a finger velocity ``+-finger_speed``; the actuator
+integrates it into a position setpoint (its activation, clamped to the finger travel) and drives
+the finger to it with a stiff PD servo whose force is clipped to ``grip_force``. A free finger so
+moves at ``finger_speed``; a finger blocked by an object keeps its setpoint running ahead until
+the squeeze reaches ``grip_force`` (at 0.05 m/s and kp = 20000 N/m that takes 20 ms, plus the
+time the gel takes to compress). :meth:`tacbench.sim.world.World.apply_action` keeps the setpoint
+within ``grip_force / kp`` of the finger at every control step (anti-windup, as a real servo
+drive limits its following error), so opening starts at once whatever the squeeze was.
+
+The default speed is the Franka Hand's: libfranka's ``Gripper::move(width, speed)`` takes the
+opening-width rate in m/s, and frankx's ``Gripper::max_speed`` is 0.1 m/s of width, i.e.
+0.05 m/s per finger (https://pantor.github.io/frankx/gripper_8hpp_source.html); comparable
+electric grippers close their stroke in about 0.7 s (DH-Robotics PGC 140: 50 mm in 0.7 s).
+Closing the full 40 mm per finger therefore takes 0.8 s (16 control steps at 20 Hz), and a pad
+meets an object at 50 mm/s, not at the metres per second an unlimited position servo reaches.
+Approximations: the real hand's two fingers are coupled by one motor and a rack; here they are
+two joints given the same command (see the actuator comment below), and neither the motor's
+acceleration limit nor the real grasp controller's force ramp is modelled.
 
 Frames:
 - hand frame ``z`` is the approach direction (pointing down at the home posture), fingers open
@@ -66,6 +86,7 @@ LINK_CAPSULES = (
 HAND_MASS = 0.73
 FINGER_MASS = 0.015
 FINGER_TRAVEL = 0.04  # metres per finger (0.08 m maximum opening)
+FINGER_KP = 20000.0  # finger servo stiffness [N/m]
 # Colours of the visual meshes (robot_visual="mesh"): white links, the dark wrist flange.
 MESH_RGBA = {name: (0.93, 0.93, 0.95, 1.0) for name in MESH_NAMES} | {"link7": (0.25, 0.25, 0.27, 1.0)}
 
@@ -80,6 +101,8 @@ class PandaConfig:
         pad_thickness: thickness of the pad (gel plus backing) in metres.
         home_qpos: joint angles [rad] of the home posture (gripper pointing down over the table).
         grip_force: maximum squeeze force [N] of each finger.
+        finger_speed: largest speed [m/s] of each finger (the Franka Hand's 0.05 m/s; see the
+            module docstring).
         joint_damping: viscous damping [N m s / rad] on each arm joint.
         armature: reflected rotor inertia [kg m^2] on each arm joint.
         pad_friction: sliding, torsional and rolling friction of the pads.
@@ -92,6 +115,7 @@ class PandaConfig:
     pad_thickness: float = 0.004
     home_qpos: tuple[float, ...] = (0.0, -0.35, 0.0, -2.45, 0.0, 2.1, np.pi / 4)
     grip_force: float = 20.0
+    finger_speed: float = 0.05
     joint_damping: float = 2.0
     armature: float = 0.1
     pad_friction: tuple[float, float, float] = (1.2, 0.02, 0.0001)
@@ -111,6 +135,8 @@ class PandaConfig:
                 raise ValueError(f"PandaConfig.home_qpos[{i}]={q} outside joint limits [{lo}, {hi}]")
         if self.grip_force <= 0:
             raise ValueError(f"PandaConfig.grip_force must be positive, got {self.grip_force}")
+        if not 0 < self.finger_speed <= 1.0:
+            raise ValueError(f"PandaConfig.finger_speed must be in (0, 1] m/s, got {self.finger_speed}")
 
 
 @dataclass(frozen=True)
@@ -255,21 +281,24 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
     hand.add_site(name="tcp", pos=[0, 0, tcp_z], size=[0.004, 0, 0], rgba=[0, 1, 0, 0.0])
     hand.add_site(name="fingertips", pos=[0, 0, palm_bottom + finger_len], size=[0.002, 0, 0], rgba=[0, 1, 0, 0.0])
 
-    # One force-limited position actuator per finger, both given the same command: the squeeze
-    # forces balance whatever the object's position (the real hand's mechanical coupling also
-    # centres the fingers; here only friction with the support keeps an object from shifting).
+    # One speed- and force-limited actuator per finger (the module docstring), both given the
+    # same command: the squeeze forces balance whatever the object's position (the real hand's
+    # mechanical coupling also centres the fingers; here only friction with the support keeps an
+    # object from shifting).
     actuators = []
     for jname in finger_joints:
         act = spec.add_actuator(
             name=f"gripper_{jname.rsplit('_', 1)[1]}",
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
             target=jname,
-            ctrlrange=[0.0, FINGER_TRAVEL],
+            ctrlrange=[-cfg.finger_speed, cfg.finger_speed],
             ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
             forcerange=[-cfg.grip_force, cfg.grip_force],
             forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            actrange=[0.0, FINGER_TRAVEL],
+            actlimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
-        act.set_to_position(kp=20000.0, kv=100.0)
+        act.set_to_intvelocity(kp=FINGER_KP, kv=100.0)
         actuators.append(act.name)
 
     # Exclude contacts between adjacent links (they overlap at the joints by construction).

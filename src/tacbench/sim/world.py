@@ -13,7 +13,7 @@ import numpy as np
 
 from tacbench._checks import integer, real
 from tacbench.sim import controller as ctl
-from tacbench.sim.panda import FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
+from tacbench.sim.panda import FINGER_KP, FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
 from tacbench.sim.transforms import mat_to_quat
 from tacbench.sim.visual import ROBOT_VISUALS
 
@@ -161,6 +161,7 @@ class World:
         self.fingertip_offset = float(m.site("fingertips").pos[2] - m.site(names.tcp_site).pos[2])
         self.mocap_id = m.body("ee_target").mocapid[0]
         self.gripper_ids = np.array([m.actuator(a).id for a in names.gripper_actuators])
+        self.gripper_act = m.actuator_actadr[self.gripper_ids].copy()  # the finger setpoints
         self.camera_id = m.camera(WORKSPACE_CAMERA).id
         self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -195,7 +196,8 @@ class World:
         d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
         d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0
         d.qvel[:] = 0.0
-        d.ctrl[self.gripper_ids] = FINGER_TRAVEL if gripper_open else 0.0
+        self.command_gripper(close=not gripper_open)
+        d.act[self.gripper_act] = d.qpos[self.finger_qpos]
         d.qfrc_applied[:] = 0.0
         self.forward()
         self.hold_current_pose()
@@ -232,6 +234,29 @@ class World:
         self.data.mocap_quat[self.mocap_id] = quat
 
     # --- control ----------------------------------------------------------------------------
+    def command_gripper(self, close: bool) -> None:
+        """Drive both fingers closed (or open) at the configured finger speed, with the finger
+        setpoints kept within ``grip_force / kp`` of the fingers (anti-windup: a squeeze that
+        has saturated does not leave the setpoint far inside the object, so opening starts at
+        once). See :mod:`tacbench.sim.panda`."""
+        d = self.data
+        v = self.cfg.robot.finger_speed
+        d.ctrl[self.gripper_ids] = -v if close else v
+        q = d.qpos[self.finger_qpos]
+        lead = self.cfg.robot.grip_force / FINGER_KP
+        d.act[self.gripper_act] = np.clip(d.act[self.gripper_act], q - lead, q + lead)
+
+    def gripper_settled(self) -> bool:
+        """The last open or close motion has ended: both fingers have stopped, each blocked by
+        an object (squeezing with at least 90% of the grip force) or at the end of its travel."""
+        d = self.data
+        robot = self.cfg.robot
+        stopped = np.abs(d.qvel[self.finger_dof]) < 0.2 * robot.finger_speed
+        squeezing = np.abs(d.actuator_force[self.gripper_ids]) >= 0.9 * robot.grip_force
+        setpoint = d.act[self.gripper_act]
+        at_end = (setpoint <= 1e-6) | (setpoint >= FINGER_TRAVEL - 1e-6)
+        return bool((stopped & (squeezing | at_end)).all())
+
     def apply_action(self, action: np.ndarray) -> None:
         """Set controller targets from one (7,) action in [-1, 1] (no stepping)."""
         c = self.cfg.controller
@@ -244,7 +269,7 @@ class World:
         )
         d.mocap_pos[self.mocap_id] = tpos
         d.mocap_quat[self.mocap_id] = tquat
-        d.ctrl[self.gripper_ids] = 0.0 if a[6] > 0.0 else FINGER_TRAVEL
+        self.command_gripper(close=a[6] > 0.0)
 
         # Null-space posture torque, held over the substeps. M^-1 J^T from MuJoCo's factorised
         # inertia of the whole system (so the fingers' inertia is included).

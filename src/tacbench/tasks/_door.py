@@ -300,7 +300,7 @@ class DoorTask(Task):
                 self._advance()
         elif phase == "grasp":  # close on the grasp site, kept on it (closed loop)
             act = pose_action(world, site_p, hand_q, close=True)
-            self._counter += 1
+            self._count_grip(world)
             if self._counter >= self.GRASP_STEPS:
                 # Keep the hand on the grasp site, turned as it grasped, while pulling.
                 self._rel_quat = quat_mul(quat_conj(site_q), hand_q)

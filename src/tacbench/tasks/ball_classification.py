@@ -406,7 +406,7 @@ class BallClassification(Task):
                 self._advance()
         elif phase == "squeeze":
             act = hold(close=True)
-            self._counter += 1
+            self._count_grip(world)
             if self._counter > self.SQUEEZE_STEPS - self.READ_STEPS:
                 # the reading: mean over both pads of the ball's indentation into them
                 self._reading_sum += float(pad_indentation(world, self._pads, self._ball_geoms[i]).mean())

@@ -118,6 +118,14 @@ class Task:
         self._phase = min(self._phase + 1, len(self.EXPERT_PHASES) - 1)
         self._counter = 0
 
+    def _count_grip(self, world: World) -> None:
+        """Count one step of a grasp phase once the closing fingers have settled on the object
+        (or closed completely): the fingers close at a finite speed, so how long a grasp takes
+        depends on how far they had to travel, and a fixed step count would not fit every
+        object."""
+        if world.gripper_settled():
+            self._counter += 1
+
     def _goto(self, phase: str) -> None:
         self._phase = self.EXPERT_PHASES.index(phase)
         self._counter = 0
@@ -190,7 +198,8 @@ def place_in_grasp(world: World, joint_id: int, pos, quat, half_width: float, se
     d.qpos[adr : adr + 3] = pos
     d.qpos[adr + 3 : adr + 7] = quat
     d.qpos[world.finger_qpos] = half_width - 0.0003
-    d.ctrl[world.gripper_ids] = 0.0
+    d.act[world.gripper_act] = d.qpos[world.finger_qpos]
+    world.command_gripper(close=True)
     d.qvel[:] = 0.0
     world.forward()
     world.hold_current_pose()

@@ -318,7 +318,7 @@ class ObjectSearch(Task):
                 self._advance()
         elif phase == "grasp":
             act = pose_action(world, target, quat, close=True)
-            self._counter += 1
+            self._count_grip(world)
             if self._counter >= 8:
                 if is_grasped(world, self._obj_geom):  # both pads feel it (contact data)
                     self._advance()

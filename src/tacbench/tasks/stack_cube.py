@@ -180,7 +180,7 @@ class StackCube(Task):
                 self._advance()
         elif phase == "grasp":
             act = pose_action(world, target.copy(), d.mocap_quat[world.mocap_id].copy(), close=True)
-            self._counter += 1
+            self._count_grip(world)
             if self._counter >= 6:
                 self._advance()
         elif phase == "lift":
