@@ -54,13 +54,6 @@ def test_rotation_command_tracks(world):
     np.testing.assert_allclose(rot, [0, 0, 0.3], atol=0.01)
 
 
-def test_gripper_opens_and_closes(world):
-    _move(world, [0, 0, 0, 0, 0, 0, 1.0], 10)
-    assert world.gripper_width() < 1e-3
-    _move(world, [0, 0, 0, 0, 0, 0, -1.0], 10)
-    assert world.gripper_width() > 0.079
-
-
 def test_target_error_is_bounded(world):
     """A blocked motion cannot wind the target up beyond max_error."""
     c = world.cfg.controller

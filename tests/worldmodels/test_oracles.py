@@ -187,3 +187,19 @@ def test_simulator_predictor_on_a_twin_env_gives_the_same_frames():
     with pytest.raises(ValueError, match="camera size"):
         reachability.SimulatorPredictor(twin=make(task, sensor="none", observe_rgb=False, camera_size=(16, 16)))(
             env, obs, candidates)
+
+
+def test_goal_image_is_the_frame_at_held_success_by_default():
+    """v* defaults to the expert's frame at held success, not its last frame after release."""
+    from tacbench.envs import make
+
+    env = make("sliding_door_open", sensor="none", camera_size=(32, 32))
+    frames, success, held = rollout.expert_rollout_held(env, 3)
+    assert success and held is not None and held < len(frames) - 1  # the expert goes on to let go
+    held_img = reachability.expert_goal_image(env, 3)
+    final_img = reachability.expert_goal_image(env, 3, "final")
+    np.testing.assert_array_equal(held_img, frames[held]["rgb"])
+    np.testing.assert_array_equal(final_img, frames[-1]["rgb"])
+    assert np.abs(held_img.astype(int) - final_img.astype(int)).max() > 0  # the hand has moved away
+    with pytest.raises(ValueError, match="goal frame"):
+        reachability.expert_goal_image(env, 3, "last")

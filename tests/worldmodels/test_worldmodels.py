@@ -160,16 +160,20 @@ def test_protocol_writes_every_metric(trained):
                                 fvd_clips=2, clip_len=9, videos=1, max_steps=3, out=str(root / "r.json"),
                                 progress=False))
     on_disk = json.loads((root / "r.json").read_text())
-    assert on_disk["protocol"] == "tacbench-wm-v1" and on_disk["model"] == "vt_crossattn"
+    assert on_disk["protocol"] == "tacbench-wm-v2" and on_disk["model"] == "vt_crossattn"
     assert (on_disk["task"], on_disk["sensor"]) == ("peg_insertion", "flexitac")
     assert 0.0 <= on_disk["clrs"]["mean"] <= 1.0 and len(on_disk["clrs"]["episodes"]) == 2
     assert all(e["steps"] <= 3 for e in on_disk["clrs"]["episodes"])
     r = on_disk["reachability"]
-    assert r["candidates"] == 3 and r["plan_horizon"] == 3
+    assert r["candidates"] == 3 and r["plan_horizon"] == 3 and r["goal_frame"] == "held_success"
     assert on_disk["reachability_gain"] == pytest.approx(r["s_opt"]["mean"] - r["s_base"]["mean"])
     if has_i3d:
         assert np.isfinite(on_disk["fvd"]) and on_disk["fvd"] >= 0 and np.isfinite(on_disk["tactile_fd"])
         assert len(on_disk["prediction_videos"]) == 1
+        lo, hi = on_disk["fvd_ci"]
+        assert 0 <= lo <= hi and np.isfinite(on_disk["fvd_real_floor"]) and on_disk["fvd_floor_clips"] >= 2
+        pc = on_disk["phantom_contact"]  # the FlexiTac pads of a tactile model
+        assert set(pc["per_pad"]) == {"tactile_left", "tactile_right"} and pc["threshold"] == 0.1
     assert res["out"] == str(root / "r.json")
     with pytest.raises(ValueError, match="inverse-dynamics run"):
         WMEvalConfig(model=wm, metrics=("clrs",))
@@ -232,9 +236,10 @@ def test_wm_report_tables_3_to_5(tmp_path):
 
     def result(model, task, fvd, clrs, base, opt):
         st = lambda m: {"mean": m, "std": 0.0, "per_seed": [m], "ci95": None}
-        return {"protocol": "tacbench-wm-v1", "model": model, "task": task, "sensor": "flexitac", "fvd": fvd,
+        return {"protocol": "tacbench-wm-v2", "model": model, "task": task, "sensor": "flexitac", "fvd": fvd,
                 "tactile_fd": 1.5, "clrs": st(clrs), "reachability_gain": opt - base,
-                "reachability": {"s_base": st(base), "s_opt": st(opt)}}
+                "reachability": {"s_base": st(base), "s_opt": st(opt)}, "fvd_real_floor": 50.0,
+                "phantom_contact": {"phantom_rate": 0.1, "missed_rate": 0.25}}
 
     for i, r in enumerate([result("vt_crossattn", "peg_insertion", 100.0, 0.5, 0.2, 0.4),
                            result("visual_only", "peg_insertion", 300.0, 0.1, 0.2, 0.1),
@@ -242,11 +247,12 @@ def test_wm_report_tables_3_to_5(tmp_path):
         (tmp_path / f"{i}.json").write_text(json.dumps(r))
     md, csv_text = wm_report(tmp_path)
     assert md.index("| visual_only |") < md.index("| vt_crossattn |")  # registry order
-    assert "| visual_only | 400.0 | 1.50 | 20.0 | -5.0 |" in md  # means over the two tasks
-    assert "| vt_crossattn | 100.0 | 1.50 | 50.0 | +20.0 |" in md
+    assert "| visual_only | 400.0 | 50.0 | 1.50 | 10.0 | 25.0 | 20.0 | -5.0 |" in md  # means over the two tasks
+    assert "| vt_crossattn | 100.0 | 50.0 | 1.50 | 10.0 | 25.0 | 50.0 | +20.0 |" in md
     assert "Table 4" in md and "Table 5" in md and "+20.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
-    assert csv_text.splitlines()[0] == "table,model,task,fvd,tactile_fd,clrs,reachability_gain"
+    assert csv_text.splitlines()[0] == ("table,model,task,fvd,tactile_fd,clrs,reachability_gain,fvd_real_floor,"
+                                        "phantom_rate,missed_rate")
 
 
 def test_idm_takes_the_current_touch_when_the_goal_has_none(trained):

@@ -186,16 +186,24 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     gain = lambda r: r.get("reachability_gain")
     md = ["Table 3: world models (means over the tasks evaluated: " + ", ".join(tasks) + "). FVD and tactile FD "
           "lower is better; CLRS and R (reachability gain) in % points, higher is better.", "",
-          "| model | FVD ↓ | tactile FD ↓ | CLRS % ↑ | R ↑ |", "|---|---|---|---|---|"]
+          "FVD floor: real held-out vs real training windows (what a perfect model scores). Phantom / missed: "
+          "% of the frames without / with real contact where the imagined touch shows / lacks it "
+          "(tacbench.worldmodels.contact).", "",
+          "| model | FVD ↓ | FVD floor | tactile FD ↓ | phantom % ↓ | missed % ↓ | CLRS % ↑ | R ↑ |",
+          "|---|---|---|---|---|---|---|---|"]
     rows = []
+    phantom = lambda key: lambda r: (r.get("phantom_contact") or {}).get(key)
+    pct = lambda x: None if x is None else 100 * x
     for m in models:
         f = mean_of(m, lambda r: r.get("fvd"))
+        floor = mean_of(m, lambda r: r.get("fvd_real_floor"))
         tf = mean_of(m, lambda r: r.get("tactile_fd"))
+        ph, mi = mean_of(m, phantom("phantom_rate")), mean_of(m, phantom("missed_rate"))
         c = mean_of(m, clrs)
         g = mean_of(m, gain)
-        md.append(f"| {m} | {_num(f)} | {_num(tf, '{:.2f}')} | {_num(None if c is None else 100 * c)} | "
-                  f"{_num(None if g is None else 100 * g, '{:+.1f}')} |")
-        rows.append(["table3", m, "mean", f, tf, c, g])
+        md.append(f"| {m} | {_num(f)} | {_num(floor)} | {_num(tf, '{:.2f}')} | {_num(pct(ph))} | {_num(pct(mi))} | "
+                  f"{_num(pct(c))} | {_num(pct(g), '{:+.1f}')} |")
+        rows.append(["table3", m, "mean", f, tf, c, g, floor, ph, mi])
     for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds).", lambda r: _pct(r.get("clrs")), None),
                           ("Table 5: reachability gain R = S_opt - S_base per task, % points.",
                            lambda r: MISSING if gain(r) is None else
@@ -205,10 +213,12 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
     for (m, t), r in sorted(cells.items()):
-        rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r)])
+        rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r), r.get("fvd_real_floor"),
+                     phantom("phantom_rate")(r), phantom("missed_rate")(r)])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["table", "model", "task", "fvd", "tactile_fd", "clrs", "reachability_gain"])
+    w.writerow(["table", "model", "task", "fvd", "tactile_fd", "clrs", "reachability_gain", "fvd_real_floor",
+                "phantom_rate", "missed_rate"])
     for row in rows:
         w.writerow(["" if v is None else v for v in row])
     return "\n".join(md) + "\n", buf.getvalue()

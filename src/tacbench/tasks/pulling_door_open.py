@@ -61,7 +61,7 @@ class PullingDoorOpen(DoorTask):
     """
 
     name = "pulling_door_open"
-    max_episode_steps = 160
+    max_episode_steps = 180
     JOINT_TYPE = "slide"
     SUCCESS_OPENING = 0.10
     EXPERT_TARGET = 0.12

@@ -34,6 +34,7 @@ def eval_config_from_args(args: argparse.Namespace):
     over = {k: v for k, v in {"task": args.task, "sensor": args.sensor, "episodes": args.episodes,
                               "seeds": args.seeds, "candidates": args.candidates, "plan_horizon": args.horizon,
                               "fvd_clips": args.fvd_clips, "max_steps": args.max_steps, "out": args.out,
+                              "goal_frame": args.goal_frame,
                               "device": args.device}.items() if v is not None}
     return WMEvalConfig(model=args.model, idm=args.idm, policy=args.policy, metrics=metrics,
                         progress=not args.no_progress, **over)
@@ -93,7 +94,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default 1)")
     p.add_argument("--candidates", type=int, default=None, help="M, sampled sequences per step (default 16)")
     p.add_argument("--horizon", type=int, default=None, help="planning horizon H (default: the model's)")
-    p.add_argument("--fvd-clips", type=int, default=None, help="held-out windows for FVD (default 32)")
+    p.add_argument("--fvd-clips", type=int, default=None,
+                   help="held-out windows for FVD (default 256, or all the held-out episodes give)")
+    p.add_argument("--goal-frame", default=None, choices=("held_success", "final"),
+                   help="reachability goal image: the expert's frame at held success (default) or its last frame")
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--out", default=None, help="results JSON (default: MODEL/wm_eval_<task>_<sensor>.json)")
     p.add_argument("--device", default=None)

@@ -18,28 +18,32 @@ if TYPE_CHECKING:
     from tacbench.worldmodels.protocol import WMEvalConfig
 
 
-def prediction_windows(wm, info, clip_len: int, n_clips: int, device="cpu") -> dict[str, np.ndarray]:
-    """Real and imagined windows of ``clip_len`` frames from the held-out episodes: uint8
-    (N, T, H, W, C) per frame key, as {"real/<key>": ..., "fake/<key>": ...}."""
+def prediction_windows(wm, info, clip_len: int, n_clips: int, device="cpu", split: str = "val",
+                       imagine: bool = True) -> dict[str, np.ndarray]:
+    """Real and (with ``imagine``) imagined windows of ``clip_len`` frames from the held-out
+    (``split="val"``) or the training episodes: uint8 (N, T, H, W, C) per frame key, as
+    {"real/<key>": ..., "fake/<key>": ...}, N = ``n_clips`` evenly spaced windows or all there are."""
     from tacbench.data.dataset import default_collate
     from tacbench.worldmodels.train import dataset, valid_indices
 
-    val = tuple(info["split"]["val"]) or tuple(info["split"]["train"])
-    ds = dataset(info["train_cfg"], val, horizon=clip_len - 1)
+    episodes = tuple(info["split"][split]) or tuple(info["split"]["train"])
+    ds = dataset(info["train_cfg"], episodes, horizon=clip_len - 1)
     index = valid_indices(ds)
     if not index:
-        raise ValueError(f"no held-out episode is {clip_len} frames long; use a smaller clip_len")
+        raise ValueError(f"no {split} episode is {clip_len} frames long; use a smaller clip_len")
     picks = [index[int(i)] for i in np.linspace(0, len(index) - 1, min(n_clips, len(index)))]
     keys = wm.frame_keys()
     out: dict[str, list[np.ndarray]] = {}
     for i in range(0, len(picks), 16):
         batch = default_collate([ds[j] for j in picks[i : i + 16]])
         obs = {k: batch["obs"][k].to(device) for k in keys}
-        pred = wm.rollout({k: obs[k][:, 0] for k in keys}, batch["action"].to(device))
+        pred = wm.rollout({k: obs[k][:, 0] for k in keys}, batch["action"].to(device)) if imagine else None
         for k in keys:
             real = obs[k]
-            fake = torch.cat([real[:, :1], pred[k]], 1)
-            for tag, x in (("real", real), ("fake", fake)):
+            pairs = [("real", real)]
+            if imagine:
+                pairs.append(("fake", torch.cat([real[:, :1], pred[k]], 1)))
+            for tag, x in pairs:
                 u8 = (x.clamp(0, 1) * 255).round().to(torch.uint8).permute(0, 1, 3, 4, 2).cpu().numpy()
                 out.setdefault(f"{tag}/{k}", []).append(u8)
     return {k: np.concatenate(v) for k, v in out.items()}
@@ -66,21 +70,66 @@ def write_prediction_videos(windows: dict[str, np.ndarray], folder: Path, n: int
             for i in range(min(n, len(first)))]
 
 
-def measure_fvd(wm, info, cfg: WMEvalConfig, videos: Path) -> dict[str, Any]:
-    """FVD of the camera and the tactile FD of the tactile windows (the results' ``fvd``,
-    ``tactile_fd``, ``fvd_clips``, ``clip_len``, ``fvd_resolution``), with ``cfg.videos``
-    prediction videos written to the folder ``videos``."""
-    from tacbench.worldmodels.frechet import fvd, tactile_fd
+def tactile_references(info, references: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The no-contact tactile frames (``env.tactile_reference()``) in the windows' layout: uint8
+    (H, W, C) at the model's resolution, for the tactile keys the model imagines."""
+    from tacbench.policies.runner import frame_to_tensor
+
+    spec, norm = info["spec"], info["normalizer"]
+    out = {}
+    for k, ref in references.items():
+        if k in spec.obs:
+            x = torch.from_numpy(frame_to_tensor(spec, norm, k, ref))
+            out[k] = (x.clamp(0, 1) * 255).round().to(torch.uint8).permute(1, 2, 0).numpy()
+    return out
+
+
+def bootstrap_fvd(real: np.ndarray, fake: np.ndarray, n: int = 200, seed: int = 0) -> list[float]:
+    """95% percentile interval of the Frechet distance between I3D features ``real`` and
+    ``fake`` (N, D), resampling the N clips with replacement (each resample keeps a clip's real
+    and imagined windows together)."""
+    from tacbench.worldmodels.frechet import frechet_distance_from_features
+
+    rng = np.random.default_rng(seed)
+    vals = []
+    for _ in range(n):
+        i = rng.integers(0, len(real), len(real))
+        vals.append(frechet_distance_from_features(real[i], fake[i]))
+    return [float(np.percentile(vals, 2.5)), float(np.percentile(vals, 97.5))]
+
+
+def measure_fvd(wm, info, cfg: WMEvalConfig, videos: Path, references: dict[str, np.ndarray] | None = None
+                ) -> dict[str, Any]:
+    """FVD of the camera with its bootstrap interval and floor, the tactile FD and the
+    phantom-contact metric of the tactile windows (the results' ``fvd``, ``fvd_ci``,
+    ``fvd_real_floor``, ``tactile_fd``, ``phantom_contact``, ``fvd_clips``, ``clip_len``,
+    ``fvd_resolution``), with ``cfg.videos`` prediction videos written to the folder ``videos``.
+
+    ``fvd_real_floor`` is the FVD between the held-out real windows and as many real windows
+    from the training episodes: what a perfect model would score at this clip count (FVD is
+    biased upward for small sets). ``references``: the env's no-contact tactile frames
+    (``env.tactile_reference()``), needed for ``phantom_contact``."""
+    from tacbench.worldmodels.contact import phantom_contact
+    from tacbench.worldmodels.frechet import frechet_distance_from_features, i3d_features, load_i3d, tactile_fd
 
     res: dict[str, Any] = {}
     win = prediction_windows(wm, info, cfg.clip_len, cfg.fvd_clips, cfg.device)
-    res["fvd"] = float(fvd(win["real/rgb"], win["fake/rgb"], clip_len=cfg.clip_len, device=cfg.device,
-                           progress=cfg.progress))
+    model = load_i3d(cfg.device)
+    kw = {"clip_len": cfg.clip_len, "model": model, "progress": cfg.progress}
+    real, fake = i3d_features(win["real/rgb"], **kw), i3d_features(win["fake/rgb"], **kw)
+    res["fvd"] = float(frechet_distance_from_features(real, fake))
+    res["fvd_ci"] = bootstrap_fvd(real, fake)
+    held = prediction_windows(wm, info, cfg.clip_len, len(win["real/rgb"]), cfg.device, split="train", imagine=False)
+    res["fvd_real_floor"] = float(frechet_distance_from_features(real, i3d_features(held["real/rgb"], **kw)))
+    res["fvd_floor_clips"] = len(held["real/rgb"])
     tac = [k.split("/", 1)[1] for k in win if k.startswith("real/") and k != "real/rgb"]
     if tac:
-        real = np.concatenate([win[f"real/{k}"] for k in tac], axis=3)
-        fake = np.concatenate([win[f"fake/{k}"] for k in tac], axis=3)
-        res["tactile_fd"] = float(tactile_fd(real, fake))
+        real_t = np.concatenate([win[f"real/{k}"] for k in tac], axis=3)
+        fake_t = np.concatenate([win[f"fake/{k}"] for k in tac], axis=3)
+        res["tactile_fd"] = float(tactile_fd(real_t, fake_t))
+        refs = tactile_references(info, references or {})
+        if all(k in refs for k in tac):
+            res["phantom_contact"] = phantom_contact(win, {k: refs[k] for k in tac})
     res["fvd_clips"], res["clip_len"] = len(win["real/rgb"]), cfg.clip_len
     res["fvd_resolution"] = list(win["real/rgb"].shape[2:4])
     res["prediction_videos"] = write_prediction_videos(win, videos, cfg.videos)

@@ -1,20 +1,29 @@
 """The world-model protocol (paper section 3.3): ``run(WMEvalConfig)`` / ``tacbench wm eval``.
 
-Three measurements, each written to one results JSON (``protocol: tacbench-wm-v1``):
+Three measurements, each written to one results JSON (``protocol: tacbench-wm-v2``):
+
+Protocol v2 (``tacbench-wm-v2``) differs from v1 in the goal image (v1: the final frame) and adds
+the FVD interval and floor and the phantom-contact metric.
 
 * **FVD** (and a tactile Frechet distance): on ``fvd_clips`` windows of ``clip_len`` frames from
   the world model's *held-out* episodes, the real camera frames (at the model's training
   resolution) against the model's action-conditioned rollout from the window's first frame
   under the recorded actions. Both sets go through the same I3D preprocessing (upsampled to
-  224x224). Prediction videos (real | imagined, camera and tactile) are written for a few.
+  224x224). Reported with a 95% bootstrap interval over the clips (``fvd_ci``) and the floor
+  ``fvd_real_floor``: the FVD between the held-out real windows and as many real windows from the
+  training episodes. Prediction videos (real | imagined, camera and tactile) are written for a few.
+* **Phantom contacts** (:mod:`.contact`, on the same windows): per pad, how often the imagined
+  touch shows contact where the real one has none, misses contact where it has, and the error
+  in contact onset time.
 * **CLRS** (closed-loop rollout success): at every control step the world model imagines a goal
   ``W(v_t, tau_t) -> (v_g, tau_g)``, the inverse-dynamics model decodes ``I(v_t, tau_t, v_g,
   tau_g) -> a_t`` and ``a_t`` is executed in the simulator; success as in ``tacbench eval``.
 * **Reachability gain** R = S_opt - S_base with the pretrained policy as proposal: at every step
   ``candidates`` (M = 16) action sequences are sampled from the policy; each is rolled through
   the action-conditioned world model over ``plan_horizon`` steps; the one whose predicted final
-  camera frame is closest (MSE) to the goal image v* (the final camera frame of the expert's
-  successful rollout from the same initial state) is chosen and its first action executed.
+  camera frame is closest (MSE) to the goal image v* (the expert's camera frame at held success
+  on its successful rollout from the same initial state; ``goal_frame="final"``: its last frame,
+  after release) is chosen and its first action executed.
   S_base runs the same loop with one sample and no world model (the policy alone, re-sampled
   at every step), so the gain measures the selection only.
 
@@ -42,8 +51,9 @@ from typing import Any
 from tacbench._deps import require
 from tacbench._io import atomic_write_text
 
-PROTOCOL = "tacbench-wm-v1"
+PROTOCOL = "tacbench-wm-v2"
 METRICS = ("fvd", "clrs", "reachability")
+GOAL_FRAMES = ("held_success", "final")  # the reachability goal image (WMEvalConfig.goal_frame)
 
 
 @dataclass(frozen=True)
@@ -57,7 +67,9 @@ class WMEvalConfig:
         episodes: closed-loop episodes per evaluation seed; seeds: evaluation seeds.
         candidates: M, sampled action sequences per planning step (paper: 16).
         plan_horizon: H of the planner (default: the world model's training horizon).
-        fvd_clips, clip_len: FVD windows from the held-out episodes.
+        fvd_clips, clip_len: FVD windows from the held-out episodes (the literature uses 256 or
+            more; fewer give a wide ``fvd_ci``).
+        goal_frame: the reachability goal image: ``"held_success"`` or ``"final"``.
         videos: prediction videos to write; max_steps: default the task's episode length.
         out: results JSON; device: torch device; progress: progress bars.
     """
@@ -72,8 +84,9 @@ class WMEvalConfig:
     seeds: int = 1
     candidates: int = 16
     plan_horizon: int | None = None
-    fvd_clips: int = 32
+    fvd_clips: int = 256
     clip_len: int = 16
+    goal_frame: str = "held_success"
     videos: int = 2
     max_steps: int | None = None
     out: str = ""
@@ -93,6 +106,8 @@ class WMEvalConfig:
         for name in ("episodes", "seeds", "candidates", "fvd_clips"):
             if getattr(self, name) < 1:
                 raise ValueError(f"WMEvalConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if self.goal_frame not in GOAL_FRAMES:
+            raise ValueError(f"WMEvalConfig.goal_frame must be one of {GOAL_FRAMES}, got {self.goal_frame!r}")
         if self.clip_len < 9:
             raise ValueError(f"clip_len must be at least 9 frames (I3D), got {self.clip_len}")
 
@@ -126,9 +141,13 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
                            "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
                            "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
     if "fvd" in cfg.metrics:
+        from tacbench.envs import make
         from tacbench.worldmodels.prediction import measure_fvd
 
-        res.update(measure_fvd(wm, info, cfg, out.with_name(out.stem + "_videos")))
+        ref_env = make(task, sensor=sensor, **env_options)
+        references = ref_env.unwrapped.tactile_reference()
+        ref_env.close()
+        res.update(measure_fvd(wm, info, cfg, out.with_name(out.stem + "_videos"), references))
 
     jobs = [(s, e) for s in range(cfg.seeds) for e in range(cfg.episodes)]
     needs_env = [m for m in ("clrs", "reachability") if m in cfg.metrics]
@@ -161,13 +180,15 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         for s in range(cfg.seeds):  # the policy's sampling seed is the seed index, as in `tacbench eval`
             runner = PolicyRunner.from_run(cfg.policy, RunnerConfig(n_action_steps=1, seed=s, device=cfg.device))
             eps += reachability_episodes(env, goal_env, runner, ModelPredictor(wm, info, cfg.device),
-                                         [j for j in jobs if j[0] == s], cfg.candidates, horizon, max_steps, bar)
+                                         [j for j in jobs if j[0] == s], cfg.candidates, horizon, max_steps, bar,
+                                         cfg.goal_frame)
         if bar is not None:
             bar.close()
         goal_env.close()
         stats = gain_stats(eps, cfg.seeds)
         res["reachability_gain"] = stats.pop("reachability_gain")
         res["reachability"] = {**stats, "policy": str(cfg.policy), "candidates": cfg.candidates,
+                               "goal_frame": cfg.goal_frame,
                                "plan_horizon": horizon, "episodes": eps}
     if needs_env:
         env.close()

@@ -11,7 +11,8 @@ import numpy as np
 
 from tacbench._deps import require
 from tacbench._protocol import eval_env_seed
-from tacbench.worldmodels.rollout import closed_loop, expert_rollout, frames_from_obs, success_stats
+from tacbench.worldmodels.protocol import GOAL_FRAMES
+from tacbench.worldmodels.rollout import closed_loop, expert_rollout_held, frames_from_obs, success_stats
 
 torch = require("torch", "the world-model protocol")
 
@@ -88,10 +89,18 @@ def _to_unit(images: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     return images.astype(np.float32) / 255.0
 
 
-def expert_goal_image(env, env_seed: int) -> np.ndarray | None:
-    """v*: the final camera frame of the expert's rollout from ``env_seed`` if it succeeds."""
-    frames, success = expert_rollout(env, env_seed)
-    return frames[-1]["rgb"] if success else None
+def expert_goal_image(env, env_seed: int, frame: str = "held_success") -> np.ndarray | None:
+    """v*: a camera frame of the expert's successful rollout from ``env_seed`` (None if it fails):
+    ``"held_success"`` (default) the frame at which success has held for the hold time, with the
+    object still in the hand where the task ends that way; ``"final"`` the rollout's last frame,
+    after the expert has let go and retreated (docs/worldmodels.md says why that is the worse
+    target)."""
+    if frame not in GOAL_FRAMES:
+        raise ValueError(f"goal frame must be one of {GOAL_FRAMES}, got {frame!r}")
+    frames, success, held = expert_rollout_held(env, env_seed)
+    if not success or held is None:
+        return None
+    return frames[held if frame == "held_success" else -1]["rgb"]
 
 
 def planned_episode(env, env_seed: int, runner, goal_image: np.ndarray | None, predict, candidates: int,
@@ -120,13 +129,13 @@ def planned_episode(env, env_seed: int, runner, goal_image: np.ndarray | None, p
 
 
 def reachability_episodes(env, goal_env, runner, predict, jobs, candidates: int, horizon: int, max_steps: int,
-                          bar=None) -> list[dict[str, Any]]:
+                          bar=None, goal_frame: str = "held_success") -> list[dict[str, Any]]:
     """Per job: the goal image from the expert (in ``goal_env``), then the base episode (policy
     alone) and the planned episode (policy + world model), same env seed and policy seed."""
     out = []
     for s, e in jobs:
         seed = eval_env_seed(s, e)
-        goal = expert_goal_image(goal_env, seed)
+        goal = expert_goal_image(goal_env, seed, goal_frame)
         rec = {"seed_index": s, "episode": e, "env_seed": int(seed), "has_goal": goal is not None}
         if goal is not None:
             base = planned_episode(env, seed, runner, goal, None, candidates, horizon, max_steps)

@@ -30,14 +30,24 @@ def success_stats(episodes: list[dict[str, Any]], seeds: int) -> dict[str, Any]:
 
 def expert_rollout(env, env_seed: int) -> tuple[list[dict[str, np.ndarray]], bool]:
     """The expert's observations from ``env_seed`` (reset frame first) and its success."""
+    frames, success, _ = expert_rollout_held(env, env_seed)
+    return frames, success
+
+
+def expert_rollout_held(env, env_seed: int) -> tuple[list[dict[str, np.ndarray]], bool, int | None]:
+    """:func:`expert_rollout` plus the index into the frames of the first observation at which
+    success has held for the task's hold time (None if it never does)."""
     obs, info = env.reset(seed=env_seed)
-    frames = [obs]
+    frames, held = [obs], None
     for _ in range(env.unwrapped.max_episode_steps):
         obs, _, term, trunc, info = env.step(env.unwrapped.expert_action())
         frames.append(obs)
+        if held is None and info["success"]:
+            held = len(frames) - 1
         if term or trunc:
             break
-    return frames, bool(info["success"])
+    return frames, bool(info["success"]), held
+
 
 def closed_loop(env, env_seed: int, act: Callable[[dict, int], np.ndarray], max_steps: int) -> dict[str, Any]:
     """One episode with ``act(obs, t) -> action``; success as in ``tacbench eval``."""
