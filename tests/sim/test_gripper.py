@@ -68,7 +68,8 @@ def test_squeeze_reaches_grip_force_without_overshoot():
             speeds.append(np.abs(world.data.qvel[world.finger_dof]).max())
     settled = _pad_penetration(world)
     assert world.gripper_settled()
-    np.testing.assert_allclose(np.abs(world.data.actuator_force[world.gripper_ids]), world.cfg.robot.grip_force, rtol=0.02)
+    force = np.abs(world.data.actuator_force[world.gripper_ids])
+    np.testing.assert_allclose(force, world.cfg.robot.grip_force, rtol=0.02)
     assert world.gripper_width() == pytest.approx(2 * HALF, abs=2e-3)
     assert max(speeds) < 1.1 * world.cfg.robot.finger_speed
     # The unlimited position servo this drive replaced hit this block at 2.7 m/s and overlapped it

@@ -8,8 +8,8 @@ The camera draws these capsules, or with ``visual="mesh"`` the Franka visual mes
 link frames (:mod:`tacbench.sim.visual`; the physics is the same either way).
 
 The gripper is ours: a box palm and two fingers on prismatic joints, each driven by a speed- and
-force-limited actuator with a shared command. Each finger carries a *pad* on its inner face whose size comes from the tactile
-sensor; the pad frame is the mounting point for that sensor.
+force-limited actuator with a shared command. Each finger carries a *pad* on its inner face whose
+size comes from the tactile sensor; the pad frame is the mounting point for that sensor.
 
 Finger drive (a model of a speed-limited, current-limited gripper motor): each finger actuator is a
 MuJoCo ``intvelocity`` servo. The command is a finger velocity ``+-finger_speed``; the actuator
