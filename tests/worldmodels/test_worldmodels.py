@@ -158,12 +158,14 @@ def test_protocol_writes_every_metric(trained):
     metrics = ("fvd", "clrs", "reachability") if has_i3d else ("clrs", "reachability")
     res = evaluate(WMEvalConfig(model=wm, idm=idm, policy=pol, metrics=metrics, episodes=2, seeds=1, candidates=3,
                                 fvd_clips=2, clip_len=9, videos=1, max_steps=3, out=str(root / "r.json"),
-                                progress=False))
+                                clrs_goals=("model", "oracle", "random"), progress=False))
     on_disk = json.loads((root / "r.json").read_text())
     assert on_disk["protocol"] == "tacbench-wm-v2" and on_disk["model"] == "vt_crossattn"
     assert (on_disk["task"], on_disk["sensor"]) == ("peg_insertion", "flexitac")
     assert 0.0 <= on_disk["clrs"]["mean"] <= 1.0 and len(on_disk["clrs"]["episodes"]) == 2
     assert all(e["steps"] <= 3 for e in on_disk["clrs"]["episodes"])
+    for kind in ("oracle", "random"):
+        assert len(on_disk[f"clrs_{kind}"]["episodes"]) == 2 and 0.0 <= on_disk[f"clrs_{kind}"]["mean"] <= 1.0
     r = on_disk["reachability"]
     assert r["candidates"] == 3 and r["plan_horizon"] == 3 and r["goal_frame"] == "held_success"
     assert on_disk["reachability_gain"] == pytest.approx(r["s_opt"]["mean"] - r["s_base"]["mean"])
@@ -179,6 +181,8 @@ def test_protocol_writes_every_metric(trained):
         WMEvalConfig(model=wm, metrics=("clrs",))
     with pytest.raises(ValueError, match="needs a policy run"):
         WMEvalConfig(model=wm, metrics=("reachability",))
+    with pytest.raises(ValueError, match="clrs_goals"):
+        WMEvalConfig(model=wm, idm=idm, metrics=("clrs",), clrs_goals=("sim",))
 
 
 def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
@@ -241,7 +245,9 @@ def test_wm_report_tables_3_to_5(tmp_path):
                 "reachability": {"s_base": st(base), "s_opt": st(opt)}, "fvd_real_floor": 50.0,
                 "phantom_contact": {"phantom_rate": 0.1, "missed_rate": 0.25}}
 
-    for i, r in enumerate([result("vt_crossattn", "peg_insertion", 100.0, 0.5, 0.2, 0.4),
+    oracle = result("vt_crossattn", "peg_insertion", 100.0, 0.5, 0.2, 0.4)
+    oracle["clrs_oracle"] = {"mean": 0.9, "std": 0.05, "per_seed": [0.9], "ci95": None}
+    for i, r in enumerate([oracle,
                            result("visual_only", "peg_insertion", 300.0, 0.1, 0.2, 0.1),
                            result("visual_only", "stack_cube", 500.0, 0.3, 0.5, 0.5)]):
         (tmp_path / f"{i}.json").write_text(json.dumps(r))
@@ -251,6 +257,7 @@ def test_wm_report_tables_3_to_5(tmp_path):
     assert "| vt_crossattn | 100.0 | 50.0 | 1.50 | 10.0 | 25.0 | 50.0 | +20.0 |" in md
     assert "Table 4" in md and "Table 5" in md and "+20.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
+    assert "| IDM, oracle goals | 90.0 ± 5.0 | – |" in md and "random goals" not in md
     assert csv_text.splitlines()[0] == ("table,model,task,fvd,tactile_fd,clrs,reachability_gain,fvd_real_floor,"
                                         "phantom_rate,missed_rate")
 

@@ -212,6 +212,12 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
+        if title.startswith("Table 4"):  # the IDM with the true and with random goals, where measured
+            for kind in ("oracle", "random"):
+                row = [next((_pct(r[f"clrs_{kind}"]) for (_, t2), r in cells.items() if t2 == t
+                             and r.get(f"clrs_{kind}")), None) for t in tasks]
+                if any(row):
+                    md.append(f"| IDM, {kind} goals | " + " | ".join(x or MISSING for x in row) + " |")
     for (m, t), r in sorted(cells.items()):
         rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r), r.get("fvd_real_floor"),
                      phantom("phantom_rate")(r), phantom("missed_rate")(r)])

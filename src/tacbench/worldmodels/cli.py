@@ -35,6 +35,7 @@ def eval_config_from_args(args: argparse.Namespace):
                               "seeds": args.seeds, "candidates": args.candidates, "plan_horizon": args.horizon,
                               "fvd_clips": args.fvd_clips, "max_steps": args.max_steps, "out": args.out,
                               "goal_frame": args.goal_frame,
+                              "clrs_goals": tuple(args.clrs_goals.split(",")) if args.clrs_goals else None,
                               "device": args.device}.items() if v is not None}
     return WMEvalConfig(model=args.model, idm=args.idm, policy=args.policy, metrics=metrics,
                         progress=not args.no_progress, **over)
@@ -96,6 +97,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--horizon", type=int, default=None, help="planning horizon H (default: the model's)")
     p.add_argument("--fvd-clips", type=int, default=None,
                    help="held-out windows for FVD (default 256, or all the held-out episodes give)")
+    p.add_argument("--clrs-goals", default=None,
+                   help="comma-separated goal providers for CLRS: model (the world model), oracle (the "
+                        "expert's true frames k steps ahead), random (default: model)")
     p.add_argument("--goal-frame", default=None, choices=("held_success", "final"),
                    help="reachability goal image: the expert's frame at held success (default) or its last frame")
     p.add_argument("--max-steps", type=int, default=None)

@@ -54,6 +54,9 @@ from tacbench._io import atomic_write_text
 PROTOCOL = "tacbench-wm-v2"
 METRICS = ("fvd", "clrs", "reachability")
 GOAL_FRAMES = ("held_success", "final")  # the reachability goal image (WMEvalConfig.goal_frame)
+CLRS_GOALS = ("model", "oracle", "random")  # goal providers for CLRS (WMEvalConfig.clrs_goals)
+RANDOM_GOAL_SEEDS = (10_000, 10_001, 10_002)  # expert episodes of the random-goal pool: neither
+# collection (0, 1, ...) nor evaluation seeds
 
 
 @dataclass(frozen=True)
@@ -70,6 +73,11 @@ class WMEvalConfig:
         fvd_clips, clip_len: FVD windows from the held-out episodes (the literature uses 256 or
             more; fewer give a wide ``fvd_ci``).
         goal_frame: the reachability goal image: ``"held_success"`` or ``"final"``.
+        clrs_goals: goal providers for CLRS: ``model`` (the world model: ``clrs``), ``oracle``
+            (the true frames k steps ahead on the expert's rollout from the same seed, k the
+            IDM's goal offset: ``clrs_oracle``) and ``random`` (frames of random steps of the
+            expert episodes of :data:`RANDOM_GOAL_SEEDS`: ``clrs_random``). The oracle and
+            random cells depend on the IDM only: measure them once per task and IDM.
         videos: prediction videos to write; max_steps: default the task's episode length.
         out: results JSON; device: torch device; progress: progress bars.
     """
@@ -87,6 +95,7 @@ class WMEvalConfig:
     fvd_clips: int = 256
     clip_len: int = 16
     goal_frame: str = "held_success"
+    clrs_goals: tuple[str, ...] = ("model",)
     videos: int = 2
     max_steps: int | None = None
     out: str = ""
@@ -106,6 +115,9 @@ class WMEvalConfig:
         for name in ("episodes", "seeds", "candidates", "fvd_clips"):
             if getattr(self, name) < 1:
                 raise ValueError(f"WMEvalConfig.{name} must be at least 1, got {getattr(self, name)}")
+        if not self.clrs_goals or any(g not in CLRS_GOALS for g in self.clrs_goals):
+            raise ValueError(f"WMEvalConfig.clrs_goals must be a non-empty subset of {CLRS_GOALS}, "
+                             f"got {self.clrs_goals!r}")
         if self.goal_frame not in GOAL_FRAMES:
             raise ValueError(f"WMEvalConfig.goal_frame must be one of {GOAL_FRAMES}, got {self.goal_frame!r}")
         if self.clip_len < 9:
@@ -158,17 +170,28 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         max_steps = cfg.max_steps or int(env.unwrapped.max_episode_steps)
         res.update(episodes_per_seed=cfg.episodes, seeds=cfg.seeds, max_steps=max_steps)
     if "clrs" in cfg.metrics:
-        from tacbench.worldmodels.clrs import ModelGoals, clrs_episodes
-        from tacbench.worldmodels.rollout import success_stats
+        from tacbench.worldmodels.clrs import ExpertGoals, ModelGoals, RandomGoals, clrs_episodes
+        from tacbench.worldmodels.rollout import expert_rollout, success_stats
 
         idm, idm_info = load_model(cfg.idm, device=cfg.device)
         if idm_info["name"] != "idm":
             raise ValueError(f"{cfg.idm} is not an inverse-dynamics run (it is {idm_info['name']})")
-        bar = tqdm(total=len(jobs), desc=f"CLRS {info['name']} on {task}", unit="ep") if tqdm else None
-        eps = clrs_episodes(env, ModelGoals(wm, info, cfg.device), idm, idm_info, jobs, max_steps, cfg.device, bar)
-        if bar is not None:
-            bar.close()
-        res["clrs"] = {**success_stats(eps, cfg.seeds), "episodes": eps, "idm": str(cfg.idm)}
+        goal_env = make(task, sensor=sensor, **env_options) if set(cfg.clrs_goals) - {"model"} else None
+        for kind in cfg.clrs_goals:
+            if kind == "model":
+                goals = ModelGoals(wm, info, cfg.device)
+            elif kind == "oracle":
+                goals = ExpertGoals(goal_env, idm_info["cfg"].k)
+            else:
+                goals = RandomGoals([o for seed in RANDOM_GOAL_SEEDS for o in expert_rollout(goal_env, seed)[0]])
+            name = "clrs" if kind == "model" else f"clrs_{kind}"
+            bar = tqdm(total=len(jobs), desc=f"CLRS ({kind} goals) on {task}", unit="ep") if tqdm else None
+            eps = clrs_episodes(env, goals, idm, idm_info, jobs, max_steps, cfg.device, bar)
+            if bar is not None:
+                bar.close()
+            res[name] = {**success_stats(eps, cfg.seeds), "episodes": eps, "idm": str(cfg.idm)}
+        if goal_env is not None:
+            goal_env.close()
     if "reachability" in cfg.metrics:
         from tacbench.policies.runner import PolicyRunner, RunnerConfig
         from tacbench.worldmodels.reachability import ModelPredictor, gain_stats, reachability_episodes
