@@ -5,7 +5,8 @@
 Each control step is run one physics substep at a time (the same physics as one ``mj_step``
 of ``substeps`` steps), so what happens between two observations is visible:
 
-- ``finger speed``: the largest finger joint speed over all substeps [mm/s];
+- ``finger speed``: the largest finger joint speed over all substeps [mm/s] (a held object
+  knocked in the grasp can push a finger faster than it drives itself);
 - ``in-step pen.``: the deepest pad contact (MuJoCo contact distance, negative = overlap) over
   all substeps [mm], against ``observed pen.``, the deepest at the control-step ends, which is
   all an observation ever samples;
@@ -29,10 +30,22 @@ DEFAULT_TASKS = "stack_cube,gears_assembly,ball_classification,sliding_door_open
 
 
 class _Probe:
-    """Wraps ``World.step`` to step substep by substep and record the pads' contacts."""
+    """Wraps ``World.step`` to step substep by substep and record the pads' contacts, during the
+    env's steps only (not the settling a reset may run, e.g. ``place_in_grasp``)."""
 
-    def __init__(self, world) -> None:
-        self.world = world
+    def __init__(self, env) -> None:
+        world = env.unwrapped.world
+        self.world, self.active = world, False
+        env_step = env.unwrapped.step
+
+        def step(action):
+            self.active = True
+            try:
+                return env_step(action)
+            finally:
+                self.active = False
+
+        env.unwrapped.step = step
         m = world.model
         self.pads = {m.geom(g).id for g in world.names.pad_geoms}
         self.finger_dof = np.array([m.jnt_dofadr[m.joint(j).id] for j in world.names.finger_joints])
@@ -59,6 +72,8 @@ class _Probe:
         return pen, force
 
     def step(self, nstep=None):
+        if not self.active:
+            return self.step_orig(nstep)
         n = self.world.cfg.substeps if nstep is None else nstep
         ok = True
         for _ in range(n):
@@ -92,7 +107,7 @@ def main() -> None:
     for task in args.tasks.split(","):
         env = tacbench.make(task, sensor=args.sensor, observe_rgb=False, terminate_on_success=True)
         env.reset(seed=0)
-        probe = _Probe(env.unwrapped.world)
+        probe = _Probe(env)
         speed = pen_sub = pen_obs = 0.0
         ramps, wins = [], 0
         for seed in range(args.episodes):
