@@ -1,35 +1,53 @@
 #!/usr/bin/env bash
-# First CPU Tables 3-5: smoke preset world models (visual_only, vt_concat, vt_crossattn) and the
-# inverse-dynamics model on the Table 2 datasets, evaluated with FVD, CLRS and reachability gain
-# (the Table 2 transformer policy as the proposal). Usage:
-#   bash benchmarks/tables345_cpu.sh [TABLE2_DIR] [OUT_DIR] [EPISODES]
+# CPU Tables 3-5 with the `cpu` world-model preset. Per task: a clean expert collection (DEMOS
+# demonstrations, FlexiTac, 64x64 camera, the visible state for a state policy), the IDM and the
+# three world models trained with `--preset cpu`, then `tacbench wm eval` per model over 3 seeds x
+# EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval and real-vs-real
+# floor), tactile FD, the phantom-contact metric and CLRS; the first model also measures CLRS with
+# oracle and random goals (they depend on the IDM only). With POLICY_ROOT set, the reachability
+# gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal.
+# Resumable: finished collections are reopened, trainings resume or return at once, evaluations
+# whose results file exists are skipped; rerun the same command in a later session to continue.
+# Usage: bash benchmarks/tables345_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
 set -euo pipefail
-T2=${1:-runs/table2}
-OUT=${2:-runs/wm}
-EPS=${3:-10}
-TASKS=${TASKS:-"stack_cube peg_insertion"}
-MODELS=${MODELS:-"visual_only vt_concat vt_crossattn"}
+OUT=${1:-runs/wm_cpu}
+EPS=${2:-10}
+TASKS=${TASKS:-"sliding_door_open pulling_door_open gears_assembly"}
+MODELS=${MODELS:-"vt_crossattn vt_concat visual_only"}
+DEMOS=${DEMOS:-100}
+FVD_CLIPS=${FVD_CLIPS:-256}
 POLICY=${POLICY:-transformer}
+POLICY_ROOT=${POLICY_ROOT:-}
 export OMP_NUM_THREADS=1
 mkdir -p "$OUT"
 
-stream() {
-  local task=$1 dir=$OUT/$1 data=$T2/$1/data
+for task in $TASKS; do
+  dir=$OUT/$task
   mkdir -p "$dir"
-  tacbench wm train --model idm --data "$data" --out "$dir/idm" --no-progress > "$dir/train_idm.log" 2>&1
+  tacbench collect --task "$task" --sensor flexitac --episodes "$DEMOS" --workers 1 \
+    --env-option "camera_size=(64,64)" --env-option obs_state=True --out "$dir/data" --no-progress \
+    > "$dir/collect.json" 2> "$dir/collect.log"
+  for m in idm $MODELS; do
+    tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
+      > "$dir/train_$m.log" 2>&1
+  done
+  goals=model,oracle,random
   for m in $MODELS; do
-    tacbench wm train --model "$m" --data "$data" --out "$dir/$m" --no-progress > "$dir/train_$m.log" 2>&1
+    res=$dir/wm_eval_$m.json
+    extra=(--metrics fvd,clrs)
+    if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ]; then
+      extra=(--metrics fvd,clrs,reachability --policy "$POLICY_ROOT/$task/$POLICY")
+    fi
+    if [ ! -f "$res" ]; then
+      tacbench wm eval --model "$dir/$m" --idm "$dir/idm" "${extra[@]}" --clrs-goals "$goals" --episodes "$EPS" \
+        --seeds 3 --fvd-clips "$FVD_CLIPS" --out "$res" --no-progress > "$dir/eval_$m.log" 2>&1 \
+        || echo "wm eval $task $m failed (see $dir/eval_$m.log)" >&2
+    fi
+    goals=model
   done
-  while [ ! -f "$T2/$task/$POLICY/checkpoints/latest" ] || ! grep -q '"step": 2000' "$T2/$task/train_$POLICY.log" 2>/dev/null; do
-    sleep 30  # the policy of Table 2 is still training
-  done
-  for m in $MODELS; do
-    tacbench wm eval --model "$dir/$m" --idm "$dir/idm" --policy "$T2/$task/$POLICY" --episodes "$EPS" \
-      --out "$dir/wm_eval_$m.json" --no-progress > "$dir/eval_$m.log" 2>&1
-  done
-}
-
-pids=()
-for t in $TASKS; do stream "$t" & pids+=($!); done
-for pid in "${pids[@]}"; do wait "$pid"; done
-tacbench report "$OUT" --out-md "$OUT/tables345.md" --out-csv "$OUT/tables345.csv"
+done
+shopt -s nullglob
+results=("$OUT"/*/wm_eval_*.json)
+[ ${#results[@]} -gt 0 ] || { echo "no evaluations yet" >&2; exit 1; }
+tacbench report "${results[@]}" --out-md "$OUT/tables345.md" --out-csv "$OUT/tables345.csv"
+cat "$OUT/tables345.md"

@@ -71,8 +71,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p = wsub.add_parser("train", help="train a world model or the inverse-dynamics model on an episode store")
     p.add_argument("--model", required=True, choices=MODELS, help="world model, or idm")
     p.add_argument("--data", required=True, help="episode store directory (tacbench collect --out)")
-    p.add_argument("--preset", choices=("smoke", "paper"), default="smoke",
-                   help="smoke: small, CPU in minutes; paper: larger images and models (GPU)")
+    p.add_argument("--preset", choices=("smoke", "cpu", "paper"), default="smoke",
+                   help="smoke: small, CPU in minutes; cpu: the CPU tables (64x64 camera, <= 30 min on 2 cores); "
+                        "paper: larger images and models (GPU)")
     p.add_argument("--out", required=True, help="run directory (resumed if it holds a checkpoint)")
     p.add_argument("--steps", type=int, default=None, help="override the preset's number of steps")
     p.add_argument("--batch-size", type=int, default=None)

@@ -46,7 +46,7 @@ class WMTrainConfig:
         model: ``visual_only``, ``vt_concat``, ``vt_crossattn`` or ``idm``.
         model_cfg: the model's config (default: the preset's).
         data, out: episode store and run directory.
-        preset: ``smoke`` | ``paper`` | ``custom`` (informational once resolved).
+        preset: ``smoke`` | ``cpu`` | ``paper`` | ``custom`` (informational once resolved).
         steps, batch_size, lr, weight_decay, warmup_steps, grad_clip, seed: the optimisation
             (the cosine schedule spans ``steps``).
         ema_decay: EMA decay of the weights (ramped up as (1 + k) / (10 + k) early on).
@@ -106,7 +106,26 @@ def paper(model: str = "vt_crossattn", data: str = "", out: str = "", **override
     return dataclasses.replace(cfg, **overrides)
 
 
-PRESETS = {"smoke": smoke, "paper": paper}
+def cpu(model: str = "vt_crossattn", data: str = "", out: str = "", **overrides) -> WMTrainConfig:
+    """The CPU tables (benchmarks/tables345_cpu.sh; one torch thread, under 30 minutes a run on a
+    2-core machine, benchmarks/RESULTS.md): 64x64 camera (at 32x32 the IDM cannot resolve the
+    hand, about 3 cm a pixel), 24x32 optical tactile, 16x16 pressure maps kept.
+
+    World models: d=96, 2 layers, horizon 8, 2000 steps of batch 16 (0.8 steps/s at batch 32 with
+    the machine's two cores shared by three jobs). IDM: k = 8, camera and
+    touch without the proprioception (an IDM that reads it partly acts as a policy of the current
+    state and opens doors with random goals, tests/worldmodels/test_oracles.py), 2000 steps of
+    batch 32."""
+    if model == "idm":
+        mc, steps, batch = model_config("idm", k=8, use_proprio=False), 2000, 32
+    else:
+        mc, steps, batch = model_config(model, d=96, n_layers=2, horizon=8), 2000, 16
+    cfg = WMTrainConfig(model=model, model_cfg=mc, data=data, out=out, preset="cpu", steps=steps, batch_size=batch,
+                        lr=1e-3, warmup_steps=50, camera_size=(64, 64), tactile_size=(24, 32), checkpoint_every=500)
+    return dataclasses.replace(cfg, **overrides)
+
+
+PRESETS = {"smoke": smoke, "cpu": cpu, "paper": paper}
 
 
 def horizon_of(cfg: WMTrainConfig) -> int:
