@@ -1,4 +1,4 @@
-"""Domain randomisation of the optical image (tacbench.sensors.optical.OpticalVariation)."""
+"""Domain randomisation of the optical image (tacbench.sensors.variation.OpticalVariation)."""
 
 from __future__ import annotations
 

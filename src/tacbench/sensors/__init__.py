@@ -24,17 +24,11 @@ from __future__ import annotations
 import numpy as np
 
 from .contact import PadHandle, TouchReader, TouchReading, add_tactile_pad, enable_mesh_touch, pad_grid, touch_warnings
-from .optical import (
-    OpticalVariation,
-    VariationRanges,
-    marker_positions,
-    reference_image,
-    render_optical,
-    sample_variation,
-)
+from .optical import marker_positions, reference_image, render_optical
 from .pressure import pressure_to_force, render_pressure
 from .shear import ShearTracker
 from .spec import SENSORS, SensorSpec, get_sensor, list_sensors, register_sensor
+from .variation import OpticalVariation, VariationRanges, sample_variation
 
 __all__ = [
     "SENSORS", "SensorSpec", "get_sensor", "list_sensors", "register_sensor",

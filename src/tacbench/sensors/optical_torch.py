@@ -13,7 +13,7 @@ reference image exactly on both paths.
 Noise: drawn with a ``torch.Generator`` seeded from the caller's numpy Generator (one draw per
 call), so it is reproducible from the same seed but not equal to the numpy path's noise.
 
-Domain randomisation: ``variation`` (an :class:`~tacbench.sensors.optical.OpticalVariation` or
+Domain randomisation: ``variation`` (an :class:`~tacbench.sensors.variation.OpticalVariation` or
 one per image) is supported as on the numpy path: gain, moved marker grid and noise std. With
 a variation that moves the markers every image takes the contact path (a no-contact image is
 then the contact render of zero depth, which is the varied reference image).
