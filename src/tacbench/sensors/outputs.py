@@ -169,6 +169,11 @@ def marker_flow(spec: SensorSpec, depth: np.ndarray, shear: np.ndarray | None,
     d, u = _check(spec, depth, shear)
     model = optical_model(spec)
     d = np.minimum(d, spec.max_depth_mm * 1e-3).astype(np.float32)
+    # Dense products on purpose, not the renderer's support-box / banded smoothing
+    # (optical._surface_box): the same matrices (sigma, native grid, zero padding), but another
+    # float32 summation order, which the bulge's central differences amplify to ~2e-6 px at
+    # 60x80 (4e-5 px at 240x320; relative errors above 1e-6, up to 1e-2 near zero), so sharing
+    # it would change marker_flow's values.
     disp = marker_displacement(model, d, model.gy @ d @ model.gxT, u.astype(np.float32), variation)
     visible = np.ones(disp.shape[:2], np.float32)
     if noise_px:
