@@ -109,6 +109,31 @@ def test_pad_penetration_is_reported_and_overpress_flagged(env):
     assert env.touch.gel_events()["gel_overpress"] is True
 
 
+@pytest.mark.parametrize("sensor", ["flexitac", "gelsight_mini"])
+def test_every_output_reads_the_depth_clamped_at_the_gel_thickness(sensor):
+    """An object driven past the gel (a soft-contact wedge) is flagged, and no tactile output
+    sees an indentation deeper than the gel is thick."""
+    import dataclasses
+
+    e = tacbench.make("stack_cube", sensor=sensor, tactile_mode="depth", render_mode=None, observe_rgb=False)
+    e.reset(seed=0)
+    thick = e.sensor.gel_thickness_m
+    read = e.touch._reader.read
+
+    def too_deep(model, data):
+        r = read(model, data)
+        depth = r.depth.copy()
+        depth[1, 3, 4] = 2.0 * thick
+        return dataclasses.replace(r, depth=depth)
+
+    e.touch._reader.read = too_deep
+    obs, _, _, _, info = e.step(np.zeros(7, np.float32))
+    assert info["gel_overpress"] is True and max(info["pad_penetration_mm"]) == pytest.approx(2e3 * thick)
+    assert obs["tactile_right"].max() == pytest.approx(thick) and obs["tactile_right"][3, 4] == pytest.approx(thick)
+    assert e.tactile_raw()["depth"][1, 3, 4] == pytest.approx(2.0 * thick)  # the raw overlap is kept
+    e.close()
+
+
 def test_no_touch_reports_zero_penetration():
     e = tacbench.make("stack_cube", render_mode=None, observe_rgb=False)
     _, info = e.reset(seed=0)

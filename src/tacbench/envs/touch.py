@@ -102,8 +102,9 @@ class Touch:
         """``pad_penetration_mm`` (left, right): the deepest indentation of each pad at the last
         observation, before the renderer's ``max_depth_mm`` clip; ``gel_overpress``: True when
         a pad was indented deeper than its gel (or film) is thick, i.e. the object was driven
-        through the elastomer into the finger behind it (the simulation does not stop it;
-        the rendered image saturates). Zeros and False without touch."""
+        through the elastomer into the finger behind it (the simulation does not always stop it:
+        its contacts are soft). Every tactile output then reads the depth clamped at the gel's
+        thickness. Zeros and False without touch."""
         pen = getattr(self, "penetration_m", np.zeros(len(SIDES)))
         return {"pad_penetration_mm": [float(1e3 * p) for p in pen],
                 "gel_overpress": bool(self.active and float(pen.max()) > self.sensor.gel_thickness_m)}
@@ -117,22 +118,25 @@ class Touch:
         self._last = {"depth": reading.depth, "shear": shear, "normal_force": reading.normal_force,
                       "tangential_force": reading.tangential_force}
         self.penetration_m = reading.depth.reshape(len(SIDES), -1).max(axis=1)
+        # A gel cannot be indented deeper than it is thick (it sits on the rigid finger): every
+        # output sees the depth clamped there; gel_events() flags the steps that needed it.
+        depth = np.minimum(reading.depth, self.sensor.gel_thickness_m)
         if self.sensor.kind == "pressure":  # the raw counts are kept in every mode
-            images, self._last["counts"] = sensors.render_pressure(self.sensor, reading.depth, rng,
+            images, self._last["counts"] = sensors.render_pressure(self.sensor, depth, rng,
                                                                    reading.normal_force)
         if self.mode == "image":
             if self.sensor.kind == "optical":
-                images = sensors.render_optical(self.sensor, reading.depth, shear, rng, variation=self.variation)
+                images = sensors.render_optical(self.sensor, depth, shear, rng, variation=self.variation)
         elif self.mode == "depth":
-            images = reading.depth.astype(np.float32)
+            images = depth.astype(np.float32)
         elif self.mode == "force_field":
-            images = outputs.force_field(self.sensor, reading.depth, shear, reading.normal_force,
+            images = outputs.force_field(self.sensor, depth, shear, reading.normal_force,
                                          reading.tangential_force)
         elif self.mode == "summary":
-            images = outputs.contact_summary(self.sensor, reading.depth, shear, reading.normal_force,
+            images = outputs.contact_summary(self.sensor, depth, shear, reading.normal_force,
                                              reading.tangential_force)
         else:
-            images = outputs.marker_flow(self.sensor, reading.depth, shear, rng, self.marker_dropout,
+            images = outputs.marker_flow(self.sensor, depth, shear, rng, self.marker_dropout,
                                          self.marker_noise_px, self.variation)
         return {f"tactile_{side}": images[i] for i, side in enumerate(SIDES)}
 
