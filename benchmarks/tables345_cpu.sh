@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CPU Tables 3-5 with the `cpu` world-model preset. Per task: a clean expert collection (DEMOS
 # demonstrations, FlexiTac, 64x64 camera, the visible state for a state policy), the IDM and the
-# three world models trained with `--preset cpu`, then `tacbench wm eval` per model over 3 seeds x
+# three world models trained with `--preset cpu`, each then evaluated by `tacbench wm eval` over 3 seeds x
 # EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval and real-vs-real
 # floor), tactile FD, the phantom-contact metric and CLRS; the first model also measures CLRS with
 # oracle and random goals (they depend on the IDM only). With POLICY_ROOT set, the reachability
@@ -15,7 +15,9 @@ EPS=${2:-10}
 TASKS=${TASKS:-"sliding_door_open pulling_door_open gears_assembly"}
 MODELS=${MODELS:-"vt_crossattn vt_concat visual_only"}
 DEMOS=${DEMOS:-100}
-FVD_CLIPS=${FVD_CLIPS:-256}
+# I3D costs about 1.1 s a clip on one loaded EPYC core and FVD runs it on three sets (real,
+# imagined, the real floor): 128 clips keep an evaluation near 10 minutes; fvd_ci reports the spread.
+FVD_CLIPS=${FVD_CLIPS:-128}
 POLICY=${POLICY:-transformer}
 POLICY_ROOT=${POLICY_ROOT:-}
 export OMP_NUM_THREADS=1
@@ -27,12 +29,12 @@ for task in $TASKS; do
   tacbench collect --task "$task" --sensor flexitac --episodes "$DEMOS" --workers 1 \
     --env-option "camera_size=(64,64)" --env-option obs_state=True --out "$dir/data" --no-progress \
     > "$dir/collect.json" 2> "$dir/collect.log"
-  for m in idm $MODELS; do
+  tacbench wm train --model idm --preset cpu --data "$dir/data" --out "$dir/idm" --device cpu --no-progress \
+    > "$dir/train_idm.log" 2>&1
+  goals=model,oracle,random
+  for m in $MODELS; do  # each model is evaluated as soon as it is trained
     tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
       > "$dir/train_$m.log" 2>&1
-  done
-  goals=model,oracle,random
-  for m in $MODELS; do
     res=$dir/wm_eval_$m.json
     extra=(--metrics fvd,clrs)
     if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ]; then
