@@ -23,6 +23,19 @@ def test_demo_writes_video(tmp_path, capsys):
     assert len(frames) == result["steps"] + 1
 
 
+def test_demo_with_the_mesh_robot(tmp_path, capsys):
+    from tacbench.sim import visual
+
+    if not visual.mesh_available():
+        pytest.skip("pip install 'tacbench[visual]'")
+    out = tmp_path / "mesh.mp4"
+    code = main(["demo", "--task", "stack_cube", "--robot-visual", "mesh", "--steps", "3", "--out", str(out),
+                 "--no-progress"])
+    result = json.loads(capsys.readouterr().out)
+    assert code == 1 and result["robot_visual"] == "mesh" and result["steps"] == 3  # 3 steps cannot succeed
+    assert out.stat().st_size > 1000
+
+
 def test_demo_unknown_task(capsys):
     assert main(["demo", "--task", "nope"]) == 2
     assert "valid tasks" in capsys.readouterr().err

@@ -26,7 +26,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = args.out or f"demo_{args.task}_{args.sensor}.mp4"
     result = run(
         DemoConfig(task=args.task, sensor=args.sensor, seed=args.seed, out=out, max_steps=args.steps,
-                   progress=not args.no_progress)
+                   robot_visual=args.robot_visual, progress=not args.no_progress)
     )
     print(json.dumps(result, indent=2))
     return 0 if result["success"] else 1
@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--out", default=None, help="video file, .mp4 or .gif (default: demo_<task>_<sensor>.mp4)")
     p.add_argument("--steps", type=int, default=None, help="maximum control steps")
+    p.add_argument("--robot-visual", default="primitive", choices=("primitive", "mesh"),
+                   help="draw the robot as its collision primitives (default) or the Franka meshes "
+                        "(pip install 'tacbench[visual]')")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=_cmd_demo)
 

@@ -20,6 +20,8 @@ class DemoConfig:
         out: video file (.mp4 or .gif).
         max_steps: cap on control steps (default: the task's episode length).
         stop_on_success: end the video a second after success has held.
+        robot_visual: how the camera draws the robot: ``"primitive"`` (default) or ``"mesh"``
+            (the Franka meshes; ``pip install 'tacbench[visual]'``). Visual only.
         progress: show a progress bar.
     """
 
@@ -29,6 +31,7 @@ class DemoConfig:
     out: str = "demo.mp4"
     max_steps: int | None = None
     stop_on_success: bool = True
+    robot_visual: str = "primitive"
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -39,7 +42,7 @@ class DemoConfig:
 def run(cfg: DemoConfig) -> dict[str, Any]:
     """Roll out the expert, write the video, return the outcome."""
     tqdm = require("tqdm", "progress bars").tqdm
-    env = make(cfg.task, sensor=cfg.sensor)
+    env = make(cfg.task, sensor=cfg.sensor, robot_visual=cfg.robot_visual)
     try:
         obs, info = env.reset(seed=cfg.seed)
         frames = [compose_frame(obs)]
@@ -63,6 +66,7 @@ def run(cfg: DemoConfig) -> dict[str, Any]:
             "task": cfg.task,
             "sensor": cfg.sensor,
             "seed": cfg.seed,
+            "robot_visual": cfg.robot_visual,
             "steps": t + 1,
             "success": bool(info["success"]),
             "success_ever": bool(info["success_ever"]),
