@@ -45,13 +45,9 @@ MARGIN = 0.2
 PHASE_DROP = 0.05
 ZERO_PAYS = 0.1
 TASKS = list_tasks()
-# The tasks the audit finds well-formed (Task.rl_tuned); the insertion family is not: the zero
-# action (the connector dropped on the socket's top, near the mouth) still earns 14-32 % of T hi
-# in one of three episodes, though the depth term now counts only in the hole.
-RL_TUNED = {
-    "ball_classification", "gears_assembly", "hinge_door_open", "object_search", "pulling_door_open",
-    "screw_nut_bolt", "sliding_door_open", "stack_cube", "test_tube_arrangement",
-}
+# The tasks the audit finds well-formed (Task.rl_tuned): all of them, since the insertion
+# family's approach terms are paid only while a pad touches the connector.
+RL_TUNED = set(TASKS)
 
 
 # --- declarations (no simulation) -----------------------------------------------------------
@@ -83,12 +79,15 @@ def test_insertion_depth_counts_only_in_the_hole():
     for name in ("peg_insertion", "usb_insertion", "plug_insertion", "blind_insertion", "bulb_assembly"):
         task = get_task(name)()
         beside = {"success": False, "seated": False, "lateral_error": 0.045, "insertion_depth": 0.02,
-                  "axis_error": 0.0}
+                  "axis_error": 0.0, "plug_in_hand": True}
         above = {**beside, "lateral_error": 0.0, "insertion_depth": -0.012}
         inside = {**beside, "lateral_error": 0.5 * task.LATERAL_TOL, "insertion_depth": 0.5 * task.SUCCESS_DEPTH}
         assert task.dense_reward(None, beside) == pytest.approx(0.57, abs=0.01), name
         assert task.dense_reward(None, above) == pytest.approx(1.76, abs=0.01), name
         assert task.dense_reward(None, inside) > 2.5, name  # inside the hole, half way: 1 + 2 * 0.5 + ...
+        # A dropped connector earns the floor wherever it lies, even aligned on the socket's top.
+        dropped = {**above, "lateral_error": 0.002, "insertion_depth": -0.001, "plug_in_hand": False}
+        assert task.dense_reward(None, dropped) == -0.5, name
 
 
 # --- rollouts -------------------------------------------------------------------------------

@@ -75,9 +75,12 @@ class InsertionTask(Task):
     the expert earns aligning the tip 12 mm over the mouth (1.76); the zero action collected
     20-56 % of the largest return. Gated, the same two states earn 0.57 and 1.76, and the shaping
     rises along the expert's path: aligned over the mouth, at the mouth (2), inside (up to 4),
-    success (5). The family stays unmarked ``rl_tuned``: a connector dropped onto the socket's
-    top near the mouth still earns about 1.4 per step (the zero action 14-32 % of the largest
-    return in one of the audit's three episodes per task).
+    success (5). The audit then found a second way to farm: a connector dropped onto the socket's
+    top near the mouth still earned about 1.4 per step (the zero action, which opens the hand,
+    14-32 % of the largest return). So the approach terms are paid only while a pad touches the
+    connector; a dropped connector earns the floor, -0.5, wherever it lies. With both fixes the
+    family passes the audit and is ``rl_tuned`` (zero action -75 to -125 per episode, farming
+    at most 290 of the expert's 684; benchmarks/RESULTS.md).
 
     **State** (``obs_state``): ``socket_pos`` (3), the socket mouth's centre; a keyed or
     half-turn symmetric socket (``SYMMETRY`` 1 or 2) adds ``socket_yaw`` (2), (cos, sin) of
@@ -87,6 +90,7 @@ class InsertionTask(Task):
 
     max_episode_steps = 150
     REWARD_RANGE = (-0.5, 5.0)
+    rl_tuned = True
     EXPERT_PHASES = ("align", "approach", "insert", "search", "hold")
     SOCKET_TOP: ClassVar[float] = 0.03
     SOCKET_DEPTH: ClassVar[float] = 0.02
@@ -251,8 +255,11 @@ class InsertionTask(Task):
         return 5.0 if metrics["success"] else self.approach_reward(metrics)
 
     def approach_reward(self, metrics: dict[str, Any]) -> float:
-        """``a + h a + 2 p + 0.5 u - 0.5`` of the class docstring, in (-0.5, 4); the depth
-        counts only in the hole (lateral error below ``LATERAL_TOL``)."""
+        """``a + h a + 2 p + 0.5 u - 0.5`` of the class docstring, in (-0.5, 4), while a pad
+        touches the connector, else -0.5; the depth counts only in the hole (lateral error below
+        ``LATERAL_TOL``)."""
+        if not metrics["plug_in_hand"]:
+            return -0.5
         lateral = metrics["lateral_error"]
         align = 1.0 - np.tanh(20.0 * lateral)
         height = 1.0 - np.tanh(20.0 * max(-metrics["insertion_depth"], 0.0))

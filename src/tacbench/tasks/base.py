@@ -45,11 +45,10 @@ class Task:
             tasks), it is monotone in the expert's progress (its mean over a phase of the
             expert's episode never falls by more than 5 % of ``REWARD_RANGE[1]`` from one phase
             to the next before success) and doing nothing does not pay (the zero action earns
-            less than 10 % of ``max_episode_steps * REWARD_RANGE[1]``). Marked: the three
-            doors, stack_cube, ball_classification, gears_assembly, object_search,
-            screw_nut_bolt and test_tube_arrangement; not the insertion family (peg, plug, USB,
-            blind, bulb), whose reward pays a dropped connector (the zero action earns 20-56 %;
-            see :class:`~tacbench.tasks._insertion.InsertionTask`).
+            less than 10 % of ``max_episode_steps * REWARD_RANGE[1]``). All fourteen tasks
+            are marked: the insertion family (peg, plug, USB, blind, bulb) since its reward
+            stopped paying a dropped connector (see
+            :class:`~tacbench.tasks._insertion.InsertionTask`).
     """
 
     name: ClassVar[str] = ""
