@@ -175,7 +175,7 @@ def test_protocol_writes_every_metric(trained):
         lo, hi = on_disk["fvd_ci"]
         assert 0 <= lo <= hi and np.isfinite(on_disk["fvd_real_floor"]) and on_disk["fvd_floor_clips"] >= 2
         pc = on_disk["phantom_contact"]  # the FlexiTac pads of a tactile model
-        assert set(pc["per_pad"]) == {"tactile_left", "tactile_right"} and pc["threshold"] == 0.1
+        assert set(pc["per_pad"]) == {"tactile_left", "tactile_right"} and pc["threshold"] == 0.03
     assert res["out"] == str(root / "r.json")
     with pytest.raises(ValueError, match="inverse-dynamics run"):
         WMEvalConfig(model=wm, metrics=("clrs",))

@@ -5,9 +5,13 @@ measures the contact events clip by clip.
 
 A pad is *in contact* in a frame when its tactile frame differs from the pad's no-contact
 reference (:meth:`tacbench.envs.TacBenchEnv.tactile_reference`, at the model's resolution) by
-more than ``threshold`` (a fraction of full scale) somewhere, after a ``blur`` x ``blur`` box
-filter that keeps single-pixel noise (the optical sensors' 2/255 grain) far below it. The same
-test is applied to the real and the imagined frames.
+more than ``threshold`` (a fraction of full scale, default 0.03) somewhere, after a ``blur`` x
+``blur`` box filter that averages single-pixel noise away; for an optical image the difference
+is the mean over the colour channels. The same test is applied to the real and the imagined
+frames. The threshold was set from expert rollouts of sliding_door_open at the world models'
+resolutions, with the pad's penetration telling contact from none: GelSight Mini at 24x32
+reads at most 0.002 without contact and at least 0.037 in contact; FlexiTac (16x16) at most
+0.019 without (its noise and baseline) and at least 0.042 in contact.
 
 Over windows ``(N, T)`` of real and imagined frames of one pad (frame 0, the shared initial
 frame, excluded):
@@ -30,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-CONTACT_THRESHOLD = 0.1  # fraction of full scale
+CONTACT_THRESHOLD = 0.03  # fraction of full scale (module docstring)
 CONTACT_BLUR = 3  # box filter size [pixels]
 
 
