@@ -70,6 +70,20 @@ def test_world_model_modes_have_the_frames_shapes(store, name):
     assert loss.ndim == 0 and set(parts) == {"recon", "rollout", "goal", "latent"}
 
 
+@pytest.mark.parametrize("use_touch", [True, False])
+def test_idm_reads_touch_only_when_asked(store, use_touch):
+    """use_touch=False: the IDM decodes from the camera frames alone; its output then does not
+    change with the tactile frames."""
+    ds, batch = _batch(store, "idm")
+    idm = build("idm", model_config("idm", **{**TINY_IDM, "use_touch": use_touch}), ds.feature_spec).eval()
+    assert idm.frame_keys() == (("rgb", "tactile_left", "tactile_right") if use_touch else ("rgb",))
+    obs = {k: v[:, 0] for k, v in batch["obs"].items()}
+    other = {**obs, "tactile_left": torch.rand_like(obs["tactile_left"])}
+    with torch.no_grad():
+        same = torch.equal(idm(obs, obs), idm(other, other))
+    assert same is (not use_touch)
+
+
 @pytest.mark.parametrize("name", list(WORLD_MODELS))
 def test_touch_reaches_the_camera_prediction_only_in_visuotactile_models(store, name):
     """Gradient test: d(predicted camera frame) / d(tactile input) is exactly zero for

@@ -86,12 +86,14 @@ class WorldModelConfig:
 class IDMConfig:
     """Attributes:
         base_channels: encoder width; d: feature width; k: goal offset = predicted actions;
-        use_proprio: also read the current proprioception; hidden: MLP width."""
+        use_proprio: also read the current proprioception; use_touch: also read the current and
+        goal tactile frames (when the data has them); hidden: MLP width."""
 
     base_channels: int = 16
     d: int = 128
     k: int = 8
     use_proprio: bool = True
+    use_touch: bool = True
     hidden: int = 256
 
 
@@ -371,7 +373,7 @@ class InverseDynamics(nn.Module):
         super().__init__()
         self.cfg, self.spec = cfg, spec
         self.action_dim = spec.action.shape[0]
-        self.tactile_keys = tuple(k for k in TACTILE_KEYS if k in spec.obs)
+        self.tactile_keys = tuple(k for k in TACTILE_KEYS if k in spec.obs) if cfg.use_touch else ()
         encs = {"v": self._encoder(3, spec.obs[CAMERA_KEY].shape[1:])}
         if self.tactile_keys:
             c, h, w = _tactile_shape(spec)
