@@ -112,12 +112,16 @@ def cpu(model: str = "vt_crossattn", data: str = "", out: str = "", **overrides)
     hand, about 3 cm a pixel), 24x32 optical tactile, 16x16 pressure maps kept.
 
     World models: d=96, 2 layers, horizon 8, 2000 steps of batch 16 (0.8 steps/s at batch 32 with
-    the machine's two cores shared by three jobs). IDM: k = 8, camera and
-    touch without the proprioception (an IDM that reads it partly acts as a policy of the current
-    state and opens doors with random goals, tests/worldmodels/test_oracles.py), 2000 steps of
-    batch 32."""
+    the machine's two cores shared by three jobs). IDM: k = 8, the camera frames only, 2000 steps
+    of batch 32. Without the proprioception: an IDM that reads it partly acts as a policy of the
+    current state and opens doors with random goals (tests/worldmodels/test_oracles.py). Without
+    touch: on sliding_door_open with FlexiTac (100 demonstrations) the IDM that also read the
+    tactile maps reached the lower training loss (0.0035 against 0.0046) but opened the door with
+    the true goals in 5 of 30 episodes, the camera-only one in 29 of 30 (benchmarks/RESULTS.md).
+    The world models' touch is then judged by the tactile FD and the phantom-contact metric, not
+    by CLRS."""
     if model == "idm":
-        mc, steps, batch = model_config("idm", k=8, use_proprio=False), 2000, 32
+        mc, steps, batch = model_config("idm", k=8, use_proprio=False, use_touch=False), 2000, 32
     else:
         mc, steps, batch = model_config(model, d=96, n_layers=2, horizon=8), 2000, 16
     cfg = WMTrainConfig(model=model, model_cfg=mc, data=data, out=out, preset="cpu", steps=steps, batch_size=batch,
