@@ -406,9 +406,9 @@ class BallClassification(Task):
                 self._advance()
         elif phase == "squeeze":
             act = hold(close=True)
-            self._count_grip(world)
-            if self._counter > self.SQUEEZE_STEPS - self.READ_STEPS:
-                # the reading: mean over both pads of the ball's indentation into them
+            counted = self._count_grip(world)
+            if counted and self._counter > self.SQUEEZE_STEPS - self.READ_STEPS:
+                # the reading (READ_STEPS counted steps): mean over both pads of the ball's indentation
                 self._reading_sum += float(pad_indentation(world, self._pads, self._ball_geoms[i]).mean())
             if self._counter >= self.SQUEEZE_STEPS:
                 if is_grasped(world, self._ball_geoms[i]):

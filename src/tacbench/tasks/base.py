@@ -117,13 +117,15 @@ class Task:
         self._phase = min(self._phase + 1, len(self.EXPERT_PHASES) - 1)
         self._counter = 0
 
-    def _count_grip(self, world: World) -> None:
+    def _count_grip(self, world: World) -> bool:
         """Count one step of a grasp phase once the closing fingers have settled on the object
         (or closed completely): the fingers close at a finite speed, so how long a grasp takes
         depends on how far they had to travel, and a fixed step count would not fit every
-        object."""
-        if world.gripper_settled():
+        object. Returns whether this step counted."""
+        settled = world.gripper_settled()
+        if settled:
             self._counter += 1
+        return settled
 
     def _goto(self, phase: str) -> None:
         self._phase = self.EXPERT_PHASES.index(phase)
