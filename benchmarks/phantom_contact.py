@@ -13,7 +13,7 @@ import json
 from tacbench.envs import make
 from tacbench.worldmodels.contact import CONTACT_THRESHOLD, phantom_contact
 from tacbench.worldmodels.prediction import prediction_windows, tactile_references
-from tacbench.worldmodels.protocol import _store_meta
+from tacbench.worldmodels.protocol import data_env
 from tacbench.worldmodels.train import load_model
 
 
@@ -25,9 +25,8 @@ def main() -> None:
     parser.add_argument("--threshold", type=float, default=CONTACT_THRESHOLD)
     args = parser.parse_args()
     wm, info = load_model(args.run)
-    meta = _store_meta(info["train_cfg"])
-    options = {k: tuple(v) if isinstance(v, list) else v for k, v in meta.get("env_options", [])}
-    env = make(meta["task"], sensor=meta["sensor"], **options)
+    task, sensor, options = data_env(info)
+    env = make(task, sensor=sensor, **options)
     refs = tactile_references(info, env.unwrapped.tactile_reference())
     env.close()
     win = prediction_windows(wm, info, args.clip_len, args.clips)

@@ -133,41 +133,47 @@ def _store_meta(train_cfg) -> dict[str, Any]:
         return {}
 
 
+def data_env(info: dict[str, Any], task: str | None = None, sensor: str | None = None
+             ) -> tuple[str, str, dict[str, Any]]:
+    """(task, sensor, ``make`` options) of the env a model's training data came from (``task``
+    and ``sensor`` override the store's); ``info`` as :func:`~tacbench.worldmodels.train.load_model`
+    returns it."""
+    meta = _store_meta(info["train_cfg"])
+    task, sensor = task or meta.get("task"), sensor or meta.get("sensor")
+    if not task or not sensor:
+        raise ValueError(f"cannot read the task/sensor of {info['train_cfg'].data}; pass task and sensor")
+    return task, sensor, {k: tuple(v) if isinstance(v, list) else v for k, v in meta.get("env_options", [])}
+
+
 def run(cfg: WMEvalConfig) -> dict[str, Any]:
     """Measure the configured metrics; writes and returns the results JSON."""
+    from tacbench.envs import make
     from tacbench.worldmodels.train import load_model
 
     t0 = time.perf_counter()
     wm, info = load_model(cfg.model, device=cfg.device)
     if info["name"] == "idm":
         raise ValueError(f"{cfg.model} is an inverse-dynamics run; pass a world model as model and it as idm")
-    meta = _store_meta(info["train_cfg"])
-    task, sensor = cfg.task or meta.get("task"), cfg.sensor or meta.get("sensor")
-    if not task or not sensor:
-        raise ValueError(f"cannot read the task/sensor of {cfg.model}'s data; pass task and sensor")
-    env_options = {k: tuple(v) if isinstance(v, list) else v for k, v in meta.get("env_options", [])}
+    task, sensor, env_options = data_env(info, cfg.task, cfg.sensor)
     out = Path(cfg.out) if cfg.out else Path(cfg.model) / f"wm_eval_{task}_{sensor}.json"
     tqdm = require("tqdm", "progress bars").tqdm if cfg.progress else None
     res: dict[str, Any] = {"protocol": PROTOCOL, "model": info["name"], "run": str(cfg.model), "task": task,
                            "sensor": sensor, "checkpoint_step": info["step"],
                            "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
                            "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
+    env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
+    # The expert's rollouts (oracle and random goals, the goal image) run in a second env.
+    needs_goals = "reachability" in cfg.metrics or ("clrs" in cfg.metrics and set(cfg.clrs_goals) - {"model"})
+    goal_env = make(task, sensor=sensor, **env_options) if needs_goals else None
     if "fvd" in cfg.metrics:
-        from tacbench.envs import make
         from tacbench.worldmodels.prediction import measure_fvd
 
-        ref_env = make(task, sensor=sensor, **env_options)
-        references = ref_env.unwrapped.tactile_reference()
-        ref_env.close()
-        res.update(measure_fvd(wm, info, cfg, out.with_name(out.stem + "_videos"), references))
+        res.update(measure_fvd(wm, info, cfg, out.with_name(out.stem + "_videos"),
+                               env.unwrapped.tactile_reference()))
 
     jobs = [(s, e) for s in range(cfg.seeds) for e in range(cfg.episodes)]
-    needs_env = [m for m in ("clrs", "reachability") if m in cfg.metrics]
-    if needs_env:
-        from tacbench.envs import make
-
-        env = make(task, sensor=sensor, **env_options)
-        max_steps = cfg.max_steps or int(env.unwrapped.max_episode_steps)
+    max_steps = cfg.max_steps or int(env.unwrapped.max_episode_steps)
+    if "clrs" in cfg.metrics or "reachability" in cfg.metrics:
         res.update(episodes_per_seed=cfg.episodes, seeds=cfg.seeds, max_steps=max_steps)
     if "clrs" in cfg.metrics:
         from tacbench.worldmodels.clrs import ExpertGoals, ModelGoals, RandomGoals, clrs_episodes
@@ -176,7 +182,6 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         idm, idm_info = load_model(cfg.idm, device=cfg.device)
         if idm_info["name"] != "idm":
             raise ValueError(f"{cfg.idm} is not an inverse-dynamics run (it is {idm_info['name']})")
-        goal_env = make(task, sensor=sensor, **env_options) if set(cfg.clrs_goals) - {"model"} else None
         for kind in cfg.clrs_goals:
             if kind == "model":
                 goals = ModelGoals(wm, info, cfg.device)
@@ -190,14 +195,11 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
             if bar is not None:
                 bar.close()
             res[name] = {**success_stats(eps, cfg.seeds), "episodes": eps, "idm": str(cfg.idm)}
-        if goal_env is not None:
-            goal_env.close()
     if "reachability" in cfg.metrics:
         from tacbench.policies.runner import PolicyRunner, RunnerConfig
         from tacbench.worldmodels.reachability import ModelPredictor, gain_stats, reachability_episodes
 
         horizon = cfg.plan_horizon or info["cfg"].horizon
-        goal_env = make(task, sensor=sensor, **env_options)
         eps = []
         bar = tqdm(total=len(jobs), desc=f"R {info['name']} on {task}", unit="ep") if tqdm else None
         for s in range(cfg.seeds):  # the policy's sampling seed is the seed index, as in `tacbench eval`
@@ -207,14 +209,14 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
                                          cfg.goal_frame)
         if bar is not None:
             bar.close()
-        goal_env.close()
         stats = gain_stats(eps, cfg.seeds)
         res["reachability_gain"] = stats.pop("reachability_gain")
         res["reachability"] = {**stats, "policy": str(cfg.policy), "candidates": cfg.candidates,
                                "goal_frame": cfg.goal_frame,
                                "plan_horizon": horizon, "episodes": eps}
-    if needs_env:
-        env.close()
+    env.close()
+    if goal_env is not None:
+        goal_env.close()
     res["wall_s"] = time.perf_counter() - t0
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, json.dumps(res, indent=2))
