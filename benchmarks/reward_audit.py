@@ -66,7 +66,7 @@ class Episode:
     success: bool = False
     states: list[dict] = field(default_factory=list)
     phases: list[str] = field(default_factory=list)
-    grips: list[float] = field(default_factory=list)
+    grips: list[np.ndarray] = field(default_factory=list)  # the gripper commands (world.gripper_dims)
     start: int = 0  # a farming attempt: the step at which it stopped following the expert
 
     @property
@@ -92,30 +92,31 @@ def expert_episode(env, seed: int, keep_states: bool = True) -> Episode:
             ep.states.append(u.get_state())
         ep.phases.append(u.task.expert_phase)
         a = u.expert_action()
-        ep.grips.append(float(a[6]))
+        ep.grips.append(a[list(u.world.gripper_dims)].copy())
         if _step(env, ep, a):
             break
     return ep
 
 
 def policy_episode(env, seed: int, policy: str) -> Episode:
-    """A full episode of ``random`` (uniform in [-1, 1]^7) or ``zero`` actions."""
+    """A full episode of ``random`` (uniform in [-1, 1]^A) or ``zero`` actions."""
     u = env.unwrapped
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     ep = Episode()
+    shape = env.action_space.shape
     for _ in range(u.max_episode_steps):
-        a = rng.uniform(-1.0, 1.0, 7).astype(np.float32) if policy == "random" else np.zeros(7, np.float32)
+        a = rng.uniform(-1.0, 1.0, shape).astype(np.float32) if policy == "random" else np.zeros(shape, np.float32)
         if _step(env, ep, a):
             break
     return ep
 
 
-def hold_action(mode: str, grip: float) -> np.ndarray:
-    """``zero``: the zero action (the gripper opens); ``hold``: no motion, gripper command kept."""
-    a = np.zeros(7, np.float32)
+def hold_action(env, mode: str, grips: np.ndarray) -> np.ndarray:
+    """``zero``: the zero action (the grippers open); ``hold``: no motion, gripper commands kept."""
+    a = np.zeros(env.action_space.shape, np.float32)
     if mode == "hold":
-        a[6] = grip
+        a[list(env.unwrapped.world.gripper_dims)] = grips
     return a
 
 
@@ -151,7 +152,7 @@ def farm(env, expert: Episode, t: int, mode: str) -> Episode:
     grip = expert.grips[t - 1] if t > 0 else expert.grips[0]
     ep = Episode(rewards=list(expert.rewards[:t]), success_now=list(expert.success_now[:t]), start=t)
     for _ in range(len(expert.rewards) - t):
-        if _step(env, ep, hold_action(mode, grip)):
+        if _step(env, ep, hold_action(env, mode, grip)):
             break
     return ep
 

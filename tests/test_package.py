@@ -24,7 +24,7 @@ def test_lazy_names_see_every_task_and_gymnasium_ids_match_the_registry():
             "ids = sorted(k for k in gym.registry if k.startswith('TacBench/'))\n"
             "from tacbench.envs import gym_id\n"
             "tasks = tacbench.list_tasks()\n"
-            "assert len(tasks) == 14, tasks\n"
+            "assert len(tasks) == 15 and len(tacbench.list_tasks(platform='panda')) == 14, tasks\n"
             "assert ids == sorted(gym_id(t) for t in tasks), (ids, tasks)\n"
             "assert type(tacbench.make('stack_cube', observe_rgb=False)).__name__ == 'TacBenchEnv'\n"
             "env = gym.make('TacBench/PegInsertion-v0', observe_rgb=False)\n"

@@ -51,11 +51,11 @@ def tactile_panel(tactile: np.ndarray) -> np.ndarray | None:
 
 
 def compose_frame(obs: dict[str, np.ndarray], camera: np.ndarray | None = None) -> np.ndarray:
-    """Camera image with the left and right tactile panels to its right, same height (224 px
-    tall, panels only, when there is no camera)."""
+    """Camera image with the tactile panels to its right (every ``tactile_*`` key, in the
+    observation's order: left then right pad; four on ALOHA), same height (224 px tall, panels
+    only, when there is no camera)."""
     cam = obs.get("rgb") if camera is None else camera
-    tactile = [p for p in (tactile_panel(obs[k]) for k in ("tactile_left", "tactile_right") if k in obs)
-               if p is not None]
+    tactile = [p for p in (tactile_panel(obs[k]) for k in obs if k.startswith("tactile_")) if p is not None]
     if cam is None and not tactile:
         raise ValueError("compose_frame needs a camera image or tactile observations")
     h = cam.shape[0] if cam is not None else 224

@@ -12,7 +12,7 @@ import tacbench
 from tacbench.envs import gym_id
 
 TASKS = tacbench.list_tasks()
-SENSORS = tacbench.list_sensors()  # the three sensors and "none": every test below covers 14 x 4
+SENSORS = tacbench.list_sensors()  # the three sensors and "none": every test below covers 15 x 4
 
 # The 14 tasks of the paper (shared/TASKS.md).
 PAPER_TASKS = ("stack_cube", "peg_insertion", "usb_insertion", "plug_insertion", "screw_nut_bolt", "gears_assembly",
@@ -21,7 +21,10 @@ PAPER_TASKS = ("stack_cube", "peg_insertion", "usb_insertion", "plug_insertion",
 
 
 def test_the_suite_is_the_14_tasks_of_the_paper():
-    assert sorted(TASKS) == sorted(PAPER_TASKS)
+    assert sorted(tacbench.list_tasks(platform="panda")) == sorted(PAPER_TASKS)
+    assert set(TASKS) - set(PAPER_TASKS) == set(tacbench.list_tasks(platform="aloha")) == {"bimanual_handover"}
+    with pytest.raises(ValueError, match="platform"):
+        tacbench.list_tasks(platform="ur5")
     assert {"gelsight_r15", "gelsight_mini", "flexitac"} <= set(SENSORS)
     spec = Path(__file__).resolve().parents[2].parent / "shared" / "TASKS.md"  # beside a checkout
     if spec.exists():
@@ -70,7 +73,7 @@ def test_seeded_resets_identical(task):
     for key in oa:
         np.testing.assert_array_equal(oa[key], ob[key])
     assert not np.array_equal(oa["rgb"], oc["rgb"])
-    actions = np.random.default_rng(0).uniform(-1, 1, size=(5, 7))
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(5, *a.action_space.shape))
     a.reset(seed=11)
     for act in actions:
         ra = a.step(act)

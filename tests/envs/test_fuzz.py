@@ -124,7 +124,7 @@ def _stress(task, sensor, seeds, steps):
     for seed in range(seeds):
         obs, info = e.reset(seed=seed)
         for _ in range(steps):
-            obs, reward, term, trunc, info = e.step(rng.uniform(-1, 1, 7).astype(np.float32))
+            obs, reward, term, trunc, info = e.step(rng.uniform(-1, 1, e.action_space.shape).astype(np.float32))
             assert not info["sim_unstable"], (task, sensor, seed)
             assert _finite(obs) and np.isfinite(reward), (task, sensor, seed)
             overpress += info["gel_overpress"]
@@ -132,5 +132,5 @@ def _stress(task, sensor, seeds, steps):
                 break
     e.close()
     with pytest.raises(gym.error.ResetNeeded):
-        tacbench.make(task, sensor=sensor, render_mode=None, observe_rgb=False).step(np.zeros(7))
+        tacbench.make(task, sensor=sensor, render_mode=None, observe_rgb=False).step(np.zeros(e.action_space.shape))
     print(f"{task}/{sensor}: {overpress} gel overpress steps")

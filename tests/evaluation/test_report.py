@@ -43,7 +43,7 @@ def test_categories_cover_the_registered_tasks():
 
     covered = {t for ts in TASK_CATEGORIES.values() for t in ts}
     assert set(tacbench.list_tasks()) <= covered
-    assert set(TASK_CATEGORIES) == {"occlusion", "force-critical", "in-hand"}
+    assert set(TASK_CATEGORIES) == {"occlusion", "force-critical", "in-hand", "bimanual"}
     assert category_of("stack_cube") == "force-critical" and category_of("blind_insertion") == "occlusion"
     assert category_of("my_task") == "other"
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tacbench.sim import SimConfig, World, new_scene
-from tacbench.sim.panda import FINGER_TRAVEL
+from tacbench.sim.gripper import FINGER_TRAVEL
 
 CLOSE, OPEN = [0, 0, 0, 0, 0, 0, 1.0], [0, 0, 0, 0, 0, 0, -1.0]
 HALF = 0.015  # half width of the fixed block between the pads [m]

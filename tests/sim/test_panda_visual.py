@@ -12,7 +12,7 @@ import pytest
 import tacbench
 from tacbench.envs import make_config
 from tacbench.sim import SimConfig, World, new_scene, visual
-from tacbench.sim.panda import JOINT_LIMITS
+from tacbench.sim.panda import JOINT_LIMITS, PandaConfig
 
 needs_meshes = pytest.mark.skipif(not visual.mesh_available(), reason="pip install 'tacbench[visual]'")
 G = mujoco.mjtGeom
@@ -20,7 +20,7 @@ G = mujoco.mjtGeom
 
 def _postures(n: int = 3, seed: int = 0) -> list[np.ndarray]:
     lo, hi = np.array(JOINT_LIMITS).T
-    home = np.asarray(SimConfig().robot.home_qpos)
+    home = np.asarray(PandaConfig().home_qpos)
     return [home, *np.random.default_rng(seed).uniform(lo, hi, (n, 7))]
 
 

@@ -35,6 +35,7 @@ class Bar:
 
 BARS = {
     "ball_classification": Bar(),
+    "bimanual_handover": Bar(),
     "blind_insertion": Bar(),
     "bulb_assembly": Bar(rigid=5e-4, pads=3e-3),
     "gears_assembly": Bar(rigid=5e-4, pads=3e-3),

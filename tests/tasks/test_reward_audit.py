@@ -62,7 +62,7 @@ def test_reward_range_is_declared_by_every_task():
 
 def test_list_tasks_filters_by_rl_tuned():
     every = list_tasks()
-    assert every == sorted(every) and len(every) == 14
+    assert every == sorted(every) and len(every) == 15
     tuned, rest = list_tasks(rl_tuned=True), list_tasks(rl_tuned=False)
     assert set(tuned) == RL_TUNED and tuned == sorted(tuned)
     assert sorted(tuned + rest) == every and not set(tuned) & set(rest)

@@ -81,6 +81,8 @@ def _hidden(task, env):
     elif task == "stack_cube":  # nothing is occluded: the masses (felt when lifting) are hidden
         m.body_mass[m.body("cube_pick").id] *= 2.0
         m.body_mass[m.body("cube_base").id] *= 0.5
+    elif task == "bimanual_handover":  # the bar's mass, felt when lifting
+        m.body_mass[m.body("bar").id] *= 2.0
     env.world.forward()
 
 
@@ -95,6 +97,8 @@ def _visible(task, env):
         d.qpos[m.jnt_qposadr[m.joint("door_joint").id]] += 0.2 if t.JOINT_TYPE == "hinge" else 0.03
     elif task == "stack_cube":
         _nudge_free(env, "cube_base_joint", dpos=(0.01, 0.0, 0.0), rotvec=(0.0, 0.0, 0.2))
+    elif task == "bimanual_handover":
+        _nudge_free(env, "bar_joint", dpos=(0.01, 0.0, 0.0), rotvec=(0.0, 0.0, 0.2))
     elif task == "ball_classification":
         _nudge_free(env, "ball_a_joint", dpos=(0.01, 0.0, 0.0))
     elif task == "object_search":
@@ -157,9 +161,10 @@ def test_state_hides_what_only_touch_reveals(task):
     ("plug_insertion", lambda env: _move_mocap(env, "socket", dpos=(0, 0, 0), dyaw=np.pi)),
     ("stack_cube", lambda env: _nudge_free(env, "cube_pick_joint", dpos=(0, 0, 0), rotvec=(0, 0, np.pi / 2))),
     ("test_tube_arrangement", lambda env: _move_mocap(env, "rack", dpos=(0, 0, 0), dyaw=np.pi)),
+    ("bimanual_handover", lambda env: _nudge_free(env, "bar_joint", dpos=(0, 0, 0), rotvec=(0, 0, np.pi))),
     ("gears_assembly", lambda env: env.world.data.qpos.__setitem__(_free(env, "neighbour_hinge"),
                                                                    env.task.neighbour_angle(env.world) + np.pi / 6)),
-], ids=["plug_half_turn", "cube_quarter_turn", "rack_half_turn", "neighbour_one_pitch"])
+], ids=["plug_half_turn", "cube_quarter_turn", "rack_half_turn", "bar_half_turn", "neighbour_one_pitch"])
 def test_state_ignores_symmetric_turns(task, turn):
     """A turn after which the thing looks the same leaves the state unchanged."""
     env = _make(task)

@@ -93,7 +93,14 @@ class CollectConfig:
 # One episode
 
 
-ARM_DIMS = 6  # action dimensions perturbed by noise injection (not the gripper)
+ARM_DIMS = 6  # the Panda's action dimensions perturbed by noise injection (not the gripper)
+
+
+def arm_dims(env) -> list[int]:
+    """The action dimensions noise injection perturbs: all but the gripper commands (the first
+    ``ARM_DIMS`` on the Panda; both arms' joint deltas on ALOHA)."""
+    grips = set(env.unwrapped.world.gripper_dims)
+    return [i for i in range(env.action_space.shape[0]) if i not in grips]
 NOISE_STREAM = 0x4E4F495345  # mixes the episode seed into the noise generator's seed ("NOISE")
 
 
@@ -105,7 +112,7 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True,
 
     Frame t holds the observation before action t, the action, the reward after it and the
     held-success flag after it. Returns ``(arrays, summary)``: arrays {obs key: (T, ...),
-    "action": (T, 7) float32, "reward": (T,) float32, "success": (T,) bool}; summary with
+    "action": (T, A) float32, "reward": (T,) float32, "success": (T,) bool}; summary with
     ``success`` (held success at the end, false if the simulation became unstable),
     ``success_ever``, ``sim_unstable``, ``return``, ``steps``.
     """
@@ -118,6 +125,7 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True,
     success = np.empty(horizon, bool)
     total, t, unstable = 0.0, 0, False
     noise_rng = np.random.default_rng([NOISE_STREAM, int(seed)]) if action_noise > 0 else None
+    dims = arm_dims(env)
     while t < horizon:
         action = u.expert_action()
         for key, b in buf.items():
@@ -125,7 +133,7 @@ def run_expert_episode(env, seed: int, stop_on_success: bool = True,
         actions[t] = action
         if noise_rng is not None:
             executed = action.copy()
-            executed[:ARM_DIMS] = np.clip(executed[:ARM_DIMS] + noise_rng.normal(0.0, action_noise, ARM_DIMS), -1, 1)
+            executed[dims] = np.clip(executed[dims] + noise_rng.normal(0.0, action_noise, len(dims)), -1, 1)
             action = executed.astype(np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         rewards[t], success[t] = reward, info["success"]
@@ -226,7 +234,7 @@ def dataset_meta(cfg: CollectConfig) -> dict[str, Any]:
                   if cfg.episode_fn == DEFAULT_EPISODE_FN else cfg.episode_fn)
         doc = (task_cls.__doc__ or cfg.task).strip().splitlines()[0].strip()
         noise = ({"action_noise": {"sigma": float(cfg.action_noise), "distribution": "gaussian",
-                                   "dims": list(range(ARM_DIMS)), "label": "expert's clean action"}}
+                                   "dims": arm_dims(env), "label": "expert's clean action"}}
                  if cfg.action_noise > 0 else {})
         return {
             **noise,

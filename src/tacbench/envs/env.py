@@ -14,11 +14,8 @@ from tacbench import sensors
 from tacbench._checks import flag, integer
 from tacbench.envs.touch import Touch, robot_config_for
 from tacbench.sensors import outputs
-from tacbench.sim import SimConfig, World, new_scene
+from tacbench.sim import SimConfig, get_platform, make_world, new_scene
 from tacbench.tasks import get_task
-
-ACTION_DIM = 7
-PROPRIO_DIM = 22
 
 
 @dataclass(frozen=True)
@@ -79,12 +76,14 @@ class EnvConfig:
 def state_layout(task) -> tuple[tuple[str, int], ...]:
     """Fields of the ``state`` observation: the task's ``STATE_FIELDS``, then, for every 3-D
     position field (a name ending in ``_pos``), the same position relative to the TCP,
-    ``<name>_from_tcp`` [m, world frame]. The relative positions are derived from the visible
+    ``<name>_from_tcp`` [m, world frame] (on a two-armed platform relative to each arm's TCP,
+    ``<name>_from_left_tcp`` and ``<name>_from_right_tcp``). The relative positions are derived from the visible
     state and the proprioception only (they reveal nothing hidden); they make reaching a
     target a translation-invariant function, which a small policy learns from far fewer
     demonstrations (the ManiSkill convention of ``tcp_to_obj_pos``)."""
     fields = tuple(task.STATE_FIELDS)
-    return fields + tuple((f"{n}_from_tcp", 3) for n, _ in _positions(fields))
+    tcps = get_platform(task.platform).tcp_labels
+    return fields + tuple((f"{n}_from_{t}tcp", 3) for n, _ in _positions(fields) for t in tcps)
 
 
 def _positions(fields) -> list[tuple[str, int]]:
@@ -95,8 +94,8 @@ def _positions(fields) -> list[tuple[str, int]]:
 
 def _state_obs(task, world) -> np.ndarray:
     visible = np.asarray(task.visible_state(world), np.float64)
-    tcp = world.ee_pose()[0]
-    rel = [visible[o : o + 3] - tcp for _, o in _positions(task.STATE_FIELDS)]
+    tcps = world.tcp_positions()
+    rel = [visible[o : o + 3] - tcp for _, o in _positions(task.STATE_FIELDS) for tcp in tcps]
     return np.concatenate([visible, *rel]).astype(np.float32)
 
 
@@ -138,6 +137,12 @@ class TacBenchEnv(gym.Env):
     (> 0 closes with a force limit, <= 0 opens). Out-of-range values are clipped; wrong shapes
     and non-finite values raise ValueError without stepping.
 
+    That is the Panda platform. A task on the ALOHA platform (``Task.platform == "aloha"``,
+    :mod:`tacbench.sim.aloha`) has a (14,) action (per arm, left first: six joint-target deltas
+    and the gripper command), a (40,) ``proprio`` (per arm: joint positions (6), velocities (6),
+    TCP position (3) and quaternion (4), opening (1)) and four pads, ``tactile_left_left``,
+    ``tactile_left_right``, ``tactile_right_left``, ``tactile_right_right`` (arm, then finger).
+
     ``info``: ``success`` (the predicate has held for the task's hold time; also as
     ``is_success``, the key Gymnasium and Stable-Baselines3 tools read), ``success_now``,
     ``success_ever``, ``sim_unstable``, ``pad_penetration_mm`` and ``gel_overpress`` (a pad
@@ -155,11 +160,13 @@ class TacBenchEnv(gym.Env):
         self.sensor = sensors.get_sensor(self.cfg.sensor)
         self.touch = Touch(self.sensor, self.cfg.tactile_mode, self.cfg.marker_dropout, self.cfg.marker_noise_px,
                            self.cfg.tactile_randomize)
-        sim_cfg = dataclasses.replace(self.cfg.sim, robot=robot_config_for(self.sensor, self.cfg.sim.robot))
-        spec, names = new_scene(sim_cfg)
+        platform = self.task.platform
+        sim_cfg = self.cfg.sim.for_platform(platform)
+        sim_cfg = dataclasses.replace(sim_cfg, robot=robot_config_for(self.sensor, sim_cfg.robot))
+        spec, names = new_scene(sim_cfg, platform)
         names = self.touch.mount(spec, names, sim_cfg.robot)
         self.task.build(spec)
-        self.world = World(spec, names, sim_cfg)
+        self.world = make_world(spec, names, sim_cfg, platform)
         self.touch.bind(self.world.model)
         self.task.bind(self.world)
         self.metadata = {**self.metadata, "render_fps": sim_cfg.control_hz}
@@ -172,7 +179,7 @@ class TacBenchEnv(gym.Env):
         if self.cfg.observe_rgb:
             h, w = sim_cfg.camera_size
             spaces["rgb"] = gym.spaces.Box(0, 255, (h, w, 3), np.uint8)
-        spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32)
+        spaces["proprio"] = gym.spaces.Box(-np.inf, np.inf, (self.world.proprio_dim,), np.float32)
         if self.cfg.obs_state:
             if not self.task.STATE_FIELDS:
                 raise ValueError(f"task {task!r} declares no visible state (Task.STATE_FIELDS); obs_state is "
@@ -181,7 +188,7 @@ class TacBenchEnv(gym.Env):
             spaces["state"] = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         spaces.update(self.touch.spaces())
         self.observation_space = gym.spaces.Dict(spaces)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.world.action_dim,), np.float32)
         self._elapsed = 0
         self._held = 0
         self._success_ever = False
@@ -216,8 +223,8 @@ class TacBenchEnv(gym.Env):
         if raw.dtype.kind not in "iuf":
             raise ValueError(f"action must be a real numeric array, got dtype {raw.dtype}")
         action = raw.astype(np.float64)
-        if action.shape != (ACTION_DIM,):
-            raise ValueError(f"action must have shape ({ACTION_DIM},), got {action.shape}")
+        if action.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
         if not self._unstable:
@@ -249,7 +256,7 @@ class TacBenchEnv(gym.Env):
 
     # --- extras -----------------------------------------------------------------------------
     def expert_action(self) -> np.ndarray:
-        """The task's privileged expert action for the current state, (7,) float32.
+        """The task's privileged expert action for the current state, float32 of the action's shape.
 
         Experts keep phase state; the action is computed once per step, so calling this several
         times between two steps (e.g. to label and to act) returns the same action."""

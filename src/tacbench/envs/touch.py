@@ -1,8 +1,11 @@
-"""Mount a tactile sensor on both finger pads and turn contact into observations.
+"""Mount a tactile sensor on every finger pad and turn contact into observations.
 
 This is where the robot (``sim``) meets the sensor models (``sensors``): the pad bodies of the
-gripper receive one :func:`tacbench.sensors.add_tactile_pad` each, whose gel box replaces the
-robot's plain pad collider, with the robot's pad friction and the sensor's own softness.
+robot's grippers (two on the Panda, four on ALOHA) receive one
+:func:`tacbench.sensors.add_tactile_pad` each, whose gel box replaces the robot's plain pad
+collider, with the robot's pad friction and the sensor's own softness. Each pad's observation
+key is ``tactile_<label>``, the label from the robot's names (``pad_labels``: ``left`` and
+``right`` on the Panda).
 """
 
 from __future__ import annotations
@@ -15,12 +18,9 @@ import numpy as np
 
 from tacbench import sensors
 from tacbench.sensors import outputs
-from tacbench.sim import PandaConfig, RobotNames
-
-SIDES = ("left", "right")
 
 
-def robot_config_for(sensor: sensors.SensorSpec, robot: PandaConfig) -> PandaConfig:
+def robot_config_for(sensor: sensors.SensorSpec, robot):
     """The robot's pads sized to the sensor's gel footprint (no plain collider when it has touch)."""
     if not sensor.has_touch:
         return robot
@@ -57,20 +57,27 @@ class Touch:
         self.variation: list[sensors.OpticalVariation] | None = None
         self.handles: list[sensors.PadHandle] = []
         self._reader: sensors.TouchReader | None = None
-        self._shear = sensors.ShearTracker(sensor, len(SIDES)) if sensor.has_touch else None
+        self.labels: tuple[str, ...] = ("left", "right")  # the pads, set by mount()
+        self._shear = sensors.ShearTracker(sensor, len(self.labels)) if sensor.has_touch else None
         self._last: dict[str, np.ndarray] | None = None
-        self.penetration_m = np.zeros(len(SIDES))  # per pad, at the last observation [m]
+        self.penetration_m = np.zeros(len(self.labels))  # per pad, at the last observation [m]
 
     @property
     def active(self) -> bool:
         return self.sensor.has_touch
 
-    def mount(self, spec: mujoco.MjSpec, names: RobotNames, robot: PandaConfig) -> RobotNames:
-        """Add a pad to each finger; returns the robot names with the gel geoms as pad geoms."""
+    def mount(self, spec: mujoco.MjSpec, names, robot):
+        """Add a pad to each finger (``names.pad_bodies``, labelled by ``names.pad_labels``);
+        returns the robot names with the gel geoms as pad geoms."""
+        self.labels = tuple(names.pad_labels)
+        if len(self.labels) != len(names.pad_bodies):
+            raise ValueError(f"robot names give {len(names.pad_bodies)} pads but {len(self.labels)} labels")
+        self.penetration_m = np.zeros(len(self.labels))
         if not self.active:
             return names
+        self._shear = sensors.ShearTracker(self.sensor, len(self.labels))
         geoms = []
-        for side, body in zip(SIDES, names.pad_bodies):
+        for side, body in zip(self.labels, names.pad_bodies):
             handle = sensors.add_tactile_pad(spec, spec.body(body), self.sensor, f"tactile_{side}")
             gel = spec.geom(handle.geom)
             gel.friction = list(robot.pad_friction)
@@ -81,7 +88,7 @@ class Touch:
             gel.mass = 0.002
             self.handles.append(handle)
             geoms.append(handle.geom)
-        return dataclasses.replace(names, pad_geoms=(geoms[0], geoms[1]))
+        return names.with_pad_geoms(tuple(geoms))
 
     def bind(self, model: mujoco.MjModel) -> None:
         if self.active:
@@ -92,11 +99,11 @@ class Touch:
         if self._shear is not None:
             self._shear.reset()
         self._last = None
-        self.penetration_m = np.zeros(len(SIDES))
+        self.penetration_m = np.zeros(len(self.labels))
         if self.randomize:
             if rng is None:
                 raise ValueError("a randomized sensor needs the episode's rng at reset")
-            self.variation = [sensors.sample_variation(self.sensor, rng) for _ in SIDES]
+            self.variation = [sensors.sample_variation(self.sensor, rng) for _ in self.labels]
 
     def gel_events(self) -> dict[str, Any]:
         """``pad_penetration_mm`` (left, right): the deepest indentation of each pad at the last
@@ -105,7 +112,7 @@ class Touch:
         through the elastomer into the finger behind it (the simulation does not always stop it:
         its contacts are soft). Every tactile output then reads the depth clamped at the gel's
         thickness. Zeros and False without touch."""
-        pen = getattr(self, "penetration_m", np.zeros(len(SIDES)))
+        pen = getattr(self, "penetration_m", np.zeros(len(self.labels)))
         return {"pad_penetration_mm": [float(1e3 * p) for p in pen],
                 "gel_overpress": bool(self.active and float(pen.max()) > self.sensor.gel_thickness_m)}
 
@@ -117,7 +124,7 @@ class Touch:
         shear = self._shear.update(reading)
         self._last = {"depth": reading.depth, "shear": shear, "normal_force": reading.normal_force,
                       "tangential_force": reading.tangential_force}
-        self.penetration_m = reading.depth.reshape(len(SIDES), -1).max(axis=1)
+        self.penetration_m = reading.depth.reshape(len(self.labels), -1).max(axis=1)
         # A gel cannot be indented deeper than it is thick (it sits on the rigid finger): every
         # output sees the depth clamped there; gel_events() flags the steps that needed it.
         depth = np.minimum(reading.depth, self.sensor.gel_thickness_m)
@@ -138,7 +145,7 @@ class Touch:
         else:
             images = outputs.marker_flow(self.sensor, depth, shear, rng, self.marker_dropout,
                                          self.marker_noise_px, self.variation)
-        return {f"tactile_{side}": images[i] for i, side in enumerate(SIDES)}
+        return {f"tactile_{side}": images[i] for i, side in enumerate(self.labels)}
 
     def reference(self) -> dict[str, np.ndarray]:
         """The no-contact observation of each pad in this mode, noise off: the optical reference
@@ -147,22 +154,23 @@ class Touch:
         if not self.active:
             return {}
         if self.mode == "image":
-            zero = np.zeros((len(SIDES), *self.sensor.depth_shape))
+            zero = np.zeros((len(self.labels), *self.sensor.depth_shape))
             if self.sensor.kind == "optical":
                 ref = sensors.render_optical(self.sensor, zero, None, None, variation=self.variation)
             else:
-                ref = sensors.render_tactile(self.sensor, zero, None, None, np.zeros(len(SIDES)))
+                ref = sensors.render_tactile(self.sensor, zero, None, None, np.zeros(len(self.labels)))
         else:
-            ref = np.zeros((len(SIDES), *outputs.output_shape(self.sensor, self.mode)), np.float32)
+            ref = np.zeros((len(self.labels), *outputs.output_shape(self.sensor, self.mode)), np.float32)
             if self.mode == "marker_flow":
                 ref[..., 2] = 1.0
-        return {f"tactile_{side}": ref[i] for i, side in enumerate(SIDES)}
+        return {f"tactile_{side}": ref[i] for i, side in enumerate(self.labels)}
 
     def raw(self) -> dict[str, np.ndarray]:
-        """Raw signals of the last observation: ``depth`` (2, H, W) [m], ``shear`` (2, H, W, 2) [m]
-        in each pad's frame, ``normal_force`` (2,) [N], ``tangential_force`` (2, 2) [N] (the
+        """Raw signals of the last observation, one row per pad (P = 2 on the Panda, 4 on ALOHA):
+        ``depth`` (P, H, W) [m], ``shear`` (P, H, W, 2) [m]
+        in each pad's frame, ``normal_force`` (P,) [N], ``tangential_force`` (P, 2) [N] (the
         friction force on each pad, pad frame), and for pressure sensors ``counts``
-        (2, rows, cols) uint8 raw readings; left pad first. Empty without touch, and after
+        (P, rows, cols) uint8 raw readings; in ``labels`` order (left pad first). Empty without touch, and after
         ``set_state`` until the next observation."""
         return {} if self._last is None else {k: v.copy() for k, v in self._last.items()}
 
@@ -184,7 +192,7 @@ class Touch:
             box = gym.spaces.Box(low, high, shape, np.float32)
         else:  # force_field, summary: signed channels (normal force and area are >= 0)
             box = gym.spaces.Box(-np.inf, np.inf, shape, np.float32)
-        return {f"tactile_{side}": box for side in SIDES}
+        return {f"tactile_{side}": box for side in self.labels}
 
     def get_state(self) -> dict[str, Any]:
         state = {} if self._shear is None else self._shear.get_state()
@@ -200,4 +208,4 @@ class Touch:
                 raise ValueError("touch state lacks the episode's sensor variation (tactile_randomize)")
             self.variation = None if state["variation"] is None else list(state["variation"])
         self._last = None
-        self.penetration_m = np.zeros(len(SIDES))
+        self.penetration_m = np.zeros(len(self.labels))

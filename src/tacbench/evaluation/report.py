@@ -27,6 +27,7 @@ TASK_CATEGORIES: dict[str, list[str]] = {
                        "gears_assembly", "bulb_assembly", "ball_classification", "sliding_door_open",
                        "pulling_door_open", "hinge_door_open"],
     "in-hand": ["test_tube_arrangement"],
+    "bimanual": ["bimanual_handover"],  # not in the paper: the ALOHA platform's task
 }
 OTHER = "other"
 ARCH_ORDER = ("transformer", "early_fusion", "cp", "cma")

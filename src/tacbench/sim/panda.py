@@ -7,48 +7,35 @@ scaled to those masses (an approximation: the real links are not capsules).
 The camera draws these capsules, or with ``visual="mesh"`` the Franka visual meshes on the same
 link frames (:mod:`tacbench.sim.visual`; the physics is the same either way).
 
-The gripper is ours: a box palm and two fingers on prismatic joints, each driven by a speed- and
-force-limited actuator with a shared command. Each finger carries a *pad* on its inner face whose
-size comes from the tactile sensor; the pad frame is the mounting point for that sensor.
+The gripper is ours (:mod:`tacbench.sim.gripper`, shared with the ALOHA arms): a box palm and two
+fingers on prismatic joints, each driven by a speed- and force-limited actuator with a shared
+command. Each finger carries a *pad* on its inner face whose size comes from the tactile sensor;
+the pad frame is the mounting point for that sensor.
 
-Finger drive (a model of a speed-limited, current-limited gripper motor): each finger actuator is a
-MuJoCo ``intvelocity`` servo. The command is a finger velocity ``+-finger_speed``; the actuator
-integrates it into a position setpoint (its activation, clamped to the finger travel) and drives
-the finger to it with a stiff PD servo whose force is clipped to ``grip_force``. A free finger so
-moves at ``finger_speed``; a finger blocked by an object keeps its setpoint running ahead until
-the squeeze reaches ``grip_force`` (at 0.05 m/s and kp = 20000 N/m that takes 20 ms, plus the
-time the gel takes to compress). :meth:`tacbench.sim.world.World.apply_action` keeps the setpoint
-within ``grip_force / kp`` of the finger at every control step (anti-windup, as a real servo
-drive limits its following error), so opening starts at once whatever the squeeze was.
-
-The default speed is the Franka Hand's: libfranka's ``Gripper::move(width, speed)`` takes the
+The default finger speed is the Franka Hand's: libfranka's ``Gripper::move(width, speed)`` takes the
 opening-width rate in m/s, and frankx's ``Gripper::max_speed`` is 0.1 m/s of width, i.e.
 0.05 m/s per finger (https://pantor.github.io/frankx/gripper_8hpp_source.html); comparable
 electric grippers close their stroke in about 0.7 s (DH-Robotics PGC 140: 50 mm in 0.7 s).
 Closing the full 40 mm per finger therefore takes 0.8 s (16 control steps at 20 Hz), and a pad
 meets an object at 50 mm/s, not at the metres per second an unlimited position servo reaches.
 Approximations: the real hand's two fingers are coupled by one motor and a rack; here they are
-two joints given the same command (see the actuator comment below), and neither the motor's
-acceleration limit nor the real grasp controller's force ramp is modelled.
+two joints given the same command, and neither the motor's acceleration limit nor the real
+grasp controller's force ramp is modelled.
 
-Frames:
-- hand frame ``z`` is the approach direction (pointing down at the home posture), fingers open
-  along hand ``y``; the tool centre point (site ``tcp``) lies between the pad centres.
-- pad frame (sites ``pad_left`` / ``pad_right``): origin at the centre of the pad's contact
-  surface, ``z`` is the outward normal (pointing at the other finger), ``y`` runs along the
-  finger towards its tip, ``x = y cross z``. The two pad frames are mirror images through the
-  hand's x-z plane, so the same object feature lands at the same pad ``y`` on both pads and at
-  mirrored pad ``x``.
+Frames: hand ``z`` is the approach direction (pointing down at the home posture), fingers open
+along hand ``y``; the TCP and pad frames are :mod:`tacbench.sim.gripper`'s.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from tacbench.sim.transforms import axis_angle_quat, mat_to_quat
+from tacbench.sim.gripper import GripperConfig, add_gripper
+from tacbench.sim.transforms import axis_angle_quat
 from tacbench.sim.visual import COLLISION_GROUP, MESH_NAMES, ROBOT_VISUALS, add_mesh_visual, mesh_root
 
 # Modified DH parameters (a_{i-1} [m], d_i [m], alpha_{i-1} [rad]) for joints 1..7 and the flange.
@@ -84,59 +71,31 @@ LINK_CAPSULES = (
     (((0, 0, -0.02), (0, 0, 0.07), 0.045),),
 )
 HAND_MASS = 0.73
-FINGER_MASS = 0.015
-FINGER_TRAVEL = 0.04  # metres per finger (0.08 m maximum opening)
-FINGER_KP = 20000.0  # finger servo stiffness [N/m]
 # Colours of the visual meshes (robot_visual="mesh"): white links, the dark wrist flange.
 MESH_RGBA = {name: (0.93, 0.93, 0.95, 1.0) for name in MESH_NAMES} | {"link7": (0.25, 0.25, 0.27, 1.0)}
 
 
 @dataclass(frozen=True)
-class PandaConfig:
-    """Physical parameters of the arm and gripper.
+class PandaConfig(GripperConfig):
+    """Physical parameters of the arm and gripper (the gripper's: :class:`GripperConfig`).
 
     Attributes:
-        pad_size: (width, length) of each finger pad's sensing surface in metres; set from the
-            tactile sensor. Width runs across the finger (pad x), length along it (pad y).
-        pad_thickness: thickness of the pad (gel plus backing) in metres.
         home_qpos: joint angles [rad] of the home posture (gripper pointing down over the table).
-        grip_force: maximum squeeze force [N] of each finger.
-        finger_speed: largest speed [m/s] of each finger (the Franka Hand's 0.05 m/s; see the
-            module docstring).
         joint_damping: viscous damping [N m s / rad] on each arm joint.
         armature: reflected rotor inertia [kg m^2] on each arm joint.
-        pad_friction: sliding, torsional and rolling friction of the pads.
-        pad_solref, pad_solimp: MuJoCo contact softness of the pads (how far objects sink in).
-        pad_collider: add a plain box collider on each pad. False when a tactile sensor mounts
-            its own gel geom there (``tacbench.envs.touch``).
     """
 
-    pad_size: tuple[float, float] = (0.020, 0.025)
-    pad_thickness: float = 0.004
     home_qpos: tuple[float, ...] = (0.0, -0.35, 0.0, -2.45, 0.0, 2.1, np.pi / 4)
-    grip_force: float = 20.0
-    finger_speed: float = 0.05
     joint_damping: float = 2.0
     armature: float = 0.1
-    pad_friction: tuple[float, float, float] = (1.2, 0.02, 0.0001)
-    pad_solref: tuple[float, float] = (0.01, 1.0)
-    pad_solimp: tuple[float, ...] = (0.95, 0.99, 0.001, 0.5, 2.0)
-    pad_collider: bool = True
 
     def __post_init__(self) -> None:
-        if len(self.pad_size) != 2 or min(self.pad_size) <= 0:
-            raise ValueError(f"PandaConfig.pad_size must be two positive lengths, got {self.pad_size}")
-        if self.pad_thickness <= 0:
-            raise ValueError(f"PandaConfig.pad_thickness must be positive, got {self.pad_thickness}")
+        super().__post_init__()
         if len(self.home_qpos) != 7:
             raise ValueError(f"PandaConfig.home_qpos needs 7 joint angles, got {len(self.home_qpos)}")
         for i, (q, (lo, hi)) in enumerate(zip(self.home_qpos, JOINT_LIMITS)):
             if not lo <= q <= hi:
                 raise ValueError(f"PandaConfig.home_qpos[{i}]={q} outside joint limits [{lo}, {hi}]")
-        if self.grip_force <= 0:
-            raise ValueError(f"PandaConfig.grip_force must be positive, got {self.grip_force}")
-        if not 0 < self.finger_speed <= 1.0:
-            raise ValueError(f"PandaConfig.finger_speed must be in (0, 1] m/s, got {self.finger_speed}")
 
 
 @dataclass(frozen=True)
@@ -152,6 +111,12 @@ class RobotNames:
     pad_geoms: tuple[str, str]
     hand_body: str
     link_bodies: tuple[str, ...] = field(default=())
+    fingertips_site: str = "fingertips"
+    pad_labels: tuple[str, ...] = ("left", "right")
+
+    def with_pad_geoms(self, geoms: tuple[str, ...]) -> RobotNames:
+        """The same names with other pad geoms (a tactile sensor's gels), in ``pad_bodies`` order."""
+        return dataclasses.replace(self, pad_geoms=tuple(geoms))
 
 
 def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> mujoco.MjsGeom:
@@ -173,7 +138,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
         raise ValueError(f"robot visual must be one of {ROBOT_VISUALS}, got {visual!r}")
     if visual == "mesh":
         mesh_root()  # fail before building anything if the meshes are not installed
-    white, grey, dark = [0.93, 0.93, 0.95, 1], [0.6, 0.6, 0.65, 1], [0.2, 0.2, 0.22, 1]
+    white, dark = [0.93, 0.93, 0.95, 1], [0.2, 0.2, 0.22, 1]
     shown = []  # the arm's and palm's primitive geoms, drawn only in primitive mode
     base = spec.worldbody.add_body(name="panda_link0", pos=list(base_pos))
     shown.append(_capsule(base, (0, 0, 0.0), (0, 0, 0.13), 0.07, 2.8, white))
@@ -220,86 +185,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
         for k, body in enumerate([*link_specs, hand]):
             add_mesh_visual(spec, body, MESH_NAMES[k], MESH_RGBA[MESH_NAMES[k]])
 
-    pad_w, pad_l = cfg.pad_size
-    finger_len = pad_l + 0.012  # pad plus a margin at the tip and the root
-    finger_w = pad_w + 0.006
-    finger_t = 0.012
-    palm_bottom = 0.06
-    names_pad_sites, names_pad_bodies, names_pad_geoms, finger_joints = [], [], [], []
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        finger = hand.add_body(name=f"finger_{side}", pos=[0, 0, palm_bottom])
-        finger.gravcomp = 1.0
-        jname = f"finger_joint_{side}"
-        finger.add_joint(
-            name=jname,
-            type=mujoco.mjtJoint.mjJNT_SLIDE,
-            axis=[0, sign, 0],
-            range=[0.0, FINGER_TRAVEL],
-            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            damping=5.0,
-            armature=0.05,
-        )
-        finger_joints.append(jname)
-        # Finger centre line at |y| = pad_thickness + finger_t / 2 from the closing plane at q = 0.
-        y_out = sign * (cfg.pad_thickness + finger_t / 2)
-        g = finger.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[finger_w / 2, finger_t / 2, finger_len / 2],
-            pos=[0, y_out, finger_len / 2],
-            rgba=grey,
-        )
-        g.mass = FINGER_MASS
-        # Pad body: frame at the pad's contact surface; z = outward normal (towards -sign*y of
-        # the hand), y = along the finger (hand +z), x = y cross z.
-        z_axis = np.array([0.0, -sign, 0.0])
-        y_axis = np.array([0.0, 0.0, 1.0])
-        x_axis = np.cross(y_axis, z_axis)
-        quat = mat_to_quat(np.stack([x_axis, y_axis, z_axis], axis=1))
-        pad_centre = [0.0, 0.0, 0.006 + pad_l / 2]
-        pad = finger.add_body(name=f"pad_{side}", pos=pad_centre, quat=quat.tolist())
-        pad.gravcomp = 1.0
-        if cfg.pad_collider:
-            pg = pad.add_geom(
-                name=f"pad_{side}_geom",
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=[pad_w / 2, pad_l / 2, cfg.pad_thickness / 2],
-                pos=[0, 0, -cfg.pad_thickness / 2],
-                rgba=[0.15, 0.15, 0.15, 1],
-                friction=list(cfg.pad_friction),
-                condim=4,
-                priority=1,
-                solref=list(cfg.pad_solref),
-                solimp=list(cfg.pad_solimp),
-            )
-            pg.mass = 0.002
-        pad.add_site(name=f"pad_{side}", size=[0.002, 0, 0], rgba=[1, 0, 0, 0.0])
-        names_pad_sites.append(f"pad_{side}")
-        names_pad_bodies.append(pad.name)
-        names_pad_geoms.append(f"pad_{side}_geom")
-
-    tcp_z = palm_bottom + 0.006 + pad_l / 2
-    hand.add_site(name="tcp", pos=[0, 0, tcp_z], size=[0.004, 0, 0], rgba=[0, 1, 0, 0.0])
-    hand.add_site(name="fingertips", pos=[0, 0, palm_bottom + finger_len], size=[0.002, 0, 0], rgba=[0, 1, 0, 0.0])
-
-    # One speed- and force-limited actuator per finger (the module docstring), both given the
-    # same command: the squeeze forces balance whatever the object's position (the real hand's
-    # mechanical coupling also centres the fingers; here only friction with the support keeps an
-    # object from shifting).
-    actuators = []
-    for jname in finger_joints:
-        act = spec.add_actuator(
-            name=f"gripper_{jname.rsplit('_', 1)[1]}",
-            trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            target=jname,
-            ctrlrange=[-cfg.finger_speed, cfg.finger_speed],
-            ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            forcerange=[-cfg.grip_force, cfg.grip_force],
-            forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            actrange=[0.0, FINGER_TRAVEL],
-            actlimited=mujoco.mjtLimited.mjLIMITED_TRUE,
-        )
-        act.set_to_intvelocity(kp=FINGER_KP, kv=100.0)
-        actuators.append(act.name)
+    gripper = add_gripper(spec, hand, cfg, palm_bottom=0.06)
 
     # Exclude contacts between adjacent links (they overlap at the joints by construction).
     chain = ["panda_link0", *links, "panda_hand"]
@@ -311,12 +197,13 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
 
     return RobotNames(
         arm_joints=tuple(joints),
-        finger_joints=(finger_joints[0], finger_joints[1]),
-        gripper_actuators=(actuators[0], actuators[1]),
-        tcp_site="tcp",
-        pad_sites=(names_pad_sites[0], names_pad_sites[1]),
-        pad_bodies=(names_pad_bodies[0], names_pad_bodies[1]),
-        pad_geoms=(names_pad_geoms[0], names_pad_geoms[1]),
+        finger_joints=gripper.finger_joints,
+        gripper_actuators=gripper.gripper_actuators,
+        tcp_site=gripper.tcp_site,
+        pad_sites=gripper.pad_sites,
+        pad_bodies=gripper.pad_bodies,
+        pad_geoms=gripper.pad_geoms,
         hand_body="panda_hand",
         link_bodies=tuple(chain),
+        fingertips_site=gripper.fingertips_site,
     )

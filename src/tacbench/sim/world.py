@@ -6,14 +6,18 @@ Knows nothing about tasks or learning: a task adds bodies to the ``mujoco.MjSpec
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from tacbench._checks import integer, real
 from tacbench.sim import controller as ctl
-from tacbench.sim.panda import FINGER_KP, FINGER_TRAVEL, PandaConfig, RobotNames, add_panda
+from tacbench.sim.gripper import FINGER_TRAVEL, Fingers
+from tacbench.sim.panda import PandaConfig, RobotNames, add_panda
 from tacbench.sim.transforms import mat_to_quat
 from tacbench.sim.visual import ROBOT_VISUALS
 
@@ -35,8 +39,10 @@ class SimConfig:
         impratio: ratio of frictional to normal constraint impedance (elliptic cone).
         noslip_iterations: extra no-slip solver iterations (0 = off).
         camera_size: (height, width) of the workspace camera image in pixels.
-        robot: arm and gripper parameters.
-        controller: impedance controller gains and limits.
+        robot: the robot's parameters: a :class:`~tacbench.sim.PandaConfig` for the Panda
+            tasks, an :class:`~tacbench.sim.AlohaConfig` for the ALOHA ones (``Task.platform``);
+            None (the default) means the platform's defaults.
+        controller: the Panda's impedance controller gains and limits.
         robot_visual: how the camera draws the arm and the hand: ``"primitive"`` (the collision
             capsules and boxes, the default) or ``"mesh"`` (the Franka visual meshes, which need
             ``pip install 'tacbench[visual]'``; :mod:`tacbench.sim.visual`). Visual only: the
@@ -49,7 +55,7 @@ class SimConfig:
     impratio: float = 10.0
     noslip_iterations: int = 0
     camera_size: tuple[int, int] = (224, 224)
-    robot: PandaConfig = field(default_factory=PandaConfig)
+    robot: Any = None
     controller: ctl.ControllerConfig = field(default_factory=ctl.ControllerConfig)
     robot_visual: str = "primitive"
 
@@ -65,8 +71,10 @@ class SimConfig:
             integer(f"SimConfig.camera_size[{i}]", n, 1)
         if self.robot_visual not in ROBOT_VISUALS:
             raise ValueError(f"SimConfig.robot_visual must be one of {ROBOT_VISUALS}, got {self.robot_visual!r}")
-        if not isinstance(self.robot, PandaConfig):
-            raise ValueError(f"SimConfig.robot must be a PandaConfig, got {type(self.robot).__name__}")
+        configs = tuple(p.config for p in PLATFORMS.values())
+        if self.robot is not None and not isinstance(self.robot, configs):
+            raise ValueError(f"SimConfig.robot must be None or one of {[c.__name__ for c in configs]}, "
+                             f"got {type(self.robot).__name__}")
         if not isinstance(self.controller, ctl.ControllerConfig):
             raise ValueError(f"SimConfig.controller must be a ControllerConfig, got {type(self.controller).__name__}")
         ratio = 1.0 / (self.control_hz * self.timestep)
@@ -78,6 +86,46 @@ class SimConfig:
     @property
     def substeps(self) -> int:
         return int(round(1.0 / (self.control_hz * self.timestep)))
+
+    def for_platform(self, platform: str) -> SimConfig:
+        """This config with ``robot`` set for ``platform``: the platform's default config when
+        ``robot`` is None; a robot config of another platform raises ValueError."""
+        plat = get_platform(platform)
+        if self.robot is None:
+            return dataclasses.replace(self, robot=plat.config())
+        if not isinstance(self.robot, plat.config):
+            raise ValueError(f"platform {platform!r} needs SimConfig.robot to be a {plat.config.__name__} (or None), "
+                             f"got {type(self.robot).__name__}")
+        return self
+
+
+@dataclass(frozen=True)
+class Platform:
+    """A robot platform: its config class, the builder that adds it to a scene spec (returning
+    its names), and the :class:`WorldBase` subclass that drives it."""
+
+    name: str
+    config: type
+    build: Callable[[mujoco.MjSpec, SimConfig], Any]
+    world: type
+    tcp_labels: tuple[str, ...] = ("",)  # one per arm: "" (one arm) or "left_", "right_"
+    camera: tuple[tuple[float, float, float], tuple[float, float, float]] = ((1.1, 0.0, 0.6), (0.5, 0.0, 0.1))
+    """The workspace camera's position and the point it looks at [m]."""
+
+
+PLATFORMS: dict[str, Platform] = {}
+
+
+def register_platform(platform: Platform) -> None:
+    PLATFORMS[platform.name] = platform
+
+
+def get_platform(name: str) -> Platform:
+    """The platform registered as ``name``; unknown names raise ValueError listing the valid ones."""
+    try:
+        return PLATFORMS[name]
+    except KeyError:
+        raise ValueError(f"unknown robot platform {name!r}; valid: {sorted(PLATFORMS)}") from None
 
 
 def _look_at_quat(eye, target, up=(0.0, 0.0, 1.0)) -> list[float]:
@@ -91,8 +139,10 @@ def _look_at_quat(eye, target, up=(0.0, 0.0, 1.0)) -> list[float]:
     return mat_to_quat(np.stack([right, cam_up, back], axis=1)).tolist()
 
 
-def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
-    """A spec holding the table, lights, workspace camera, Panda and impedance actuators."""
+def new_scene(cfg: SimConfig, platform: str = "panda") -> tuple[mujoco.MjSpec, Any]:
+    """A spec holding the table, lights, workspace camera and the robot of ``platform`` (the
+    Panda and its impedance actuators by default); returns it with the robot's names."""
+    cfg = cfg.for_platform(platform)
     spec = mujoco.MjSpec()
     spec.modelname = "tacbench"
     spec.compiler.degree = False
@@ -129,156 +179,78 @@ def new_scene(cfg: SimConfig) -> tuple[mujoco.MjSpec, RobotNames]:
         name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.7, 0.375], pos=[0.4, 0, -0.375],
         rgba=[0.55, 0.45, 0.36, 1], friction=[0.8, 0.005, 0.0001],
     )
-    eye, target = (1.1, 0.0, 0.6), (0.5, 0.0, 0.1)
+    eye, target = get_platform(platform).camera
     wb.add_camera(name=WORKSPACE_CAMERA, pos=list(eye), quat=_look_at_quat(eye, target), fovy=45.0)
 
+    return spec, get_platform(platform).build(spec, cfg)
+
+
+def site_pose_error(data: mujoco.MjData, site: int, pos, quat) -> np.ndarray:
+    """(6,) error from site ``site``'s pose to (pos, quat): translation [m] and rotation vector
+    [rad], both in the world frame."""
+    err = np.zeros(6)
+    err[:3] = np.asarray(pos) - data.site_xpos[site]
+    mujoco.mju_subQuat(err[3:], np.asarray(quat, dtype=float), mat_to_quat(data.site_xmat[site]))  # site frame
+    err[3:] = data.site_xmat[site].reshape(3, 3) @ err[3:]  # to world frame
+    return err
+
+
+def solve_ik(model, data, site: int, qpos_adr, dof_adr, lower, upper, pos, quat, iters: int = 100,
+             tol: float = 1e-5) -> bool:
+    """Move the joints at ``qpos_adr`` / ``dof_adr`` (within ``lower``, ``upper``) so site
+    ``site`` reaches (pos, quat), by damped least squares from the current joints; velocities
+    are zeroed. Returns whether the pose was reached within ``tol`` (norm of the error)."""
+    jac = np.zeros((6, model.nv))
+    ok = False
+    for _ in range(iters):
+        mujoco.mj_kinematics(model, data)
+        err = site_pose_error(data, site, pos, quat)
+        if np.linalg.norm(err) < tol:
+            ok = True
+            break
+        mujoco.mj_jacSite(model, data, jac[:3], jac[3:], site)
+        j = jac[:, dof_adr]
+        dq = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(6), err)
+        data.qpos[qpos_adr] = np.clip(data.qpos[qpos_adr] + dq, lower, upper)
+    data.qvel[:] = 0.0
+    return ok
+
+
+def _build_panda(spec: mujoco.MjSpec, cfg: SimConfig) -> RobotNames:
     names = add_panda(spec, cfg.robot, visual=cfg.robot_visual)
     ctl.add_impedance_actuators(spec, names.tcp_site, (0.4, 0, 0.3), (0, 1, 0, 0), cfg.controller)
-    return spec, names
+    return names
 
 
-class World:
-    """A compiled scene with the robot, its controller and the workspace camera.
+def make_world(spec: mujoco.MjSpec, names: Any, cfg: SimConfig, platform: str = "panda") -> WorldBase:
+    """Compile ``spec`` (from :func:`new_scene` with the same ``platform``) into its world."""
+    return get_platform(platform).world(spec, names, cfg.for_platform(platform))
 
-    Physics state (qpos, qvel, controls, mocap target, applied forces, warm start) round-trips
-    exactly through :meth:`get_state` / :meth:`set_state`.
+
+class WorldBase:
+    """A compiled scene: model and data, stepping, contacts, exact state, the workspace camera.
+    Each platform's world (:class:`World` for the Panda, :class:`~tacbench.sim.aloha.AlohaWorld`)
+    adds its robot's state, resets and action on top (``action_dim``, ``proprio_dim``,
+    ``proprio()``, ``reset_robot()``, ``apply_action()``, ``ee_pose()``).
+
+    Physics state (qpos, qvel, act, controls, mocap targets, applied forces, warm start)
+    round-trips exactly through :meth:`get_state` / :meth:`set_state`.
     """
 
-    def __init__(self, spec: mujoco.MjSpec, names: RobotNames, cfg: SimConfig):
+    action_dim: int = 0
+    proprio_dim: int = 0
+    gripper_dims: tuple[int, ...] = ()  # the action entries that command a gripper
+
+    def __init__(self, spec: mujoco.MjSpec, names: Any, cfg: SimConfig):
         self.cfg = cfg
         self.names = names
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
-        m = self.model
-        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in names.arm_joints])
-        self.arm_dof = np.array([m.joint(j).dofadr[0] for j in names.arm_joints])
-        self.finger_qpos = np.array([m.joint(j).qposadr[0] for j in names.finger_joints])
-        self.finger_dof = np.array([m.joint(j).dofadr[0] for j in names.finger_joints])
-        self.arm_lower = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 0].copy()
-        self.arm_upper = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 1].copy()
-        self.tcp_id = m.site(names.tcp_site).id
-        # Distance [m] from the TCP down to the fingertips along the hand's approach axis.
-        self.fingertip_offset = float(m.site("fingertips").pos[2] - m.site(names.tcp_site).pos[2])
-        self.mocap_id = m.body("ee_target").mocapid[0]
-        self.gripper_ids = np.array([m.actuator(a).id for a in names.gripper_actuators])
-        self.gripper_act = m.actuator_actadr[self.gripper_ids].copy()  # the finger setpoints
-        self.camera_id = m.camera(WORKSPACE_CAMERA).id
-        self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
+        self.camera_id = self.model.camera(WORKSPACE_CAMERA).id
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._state_size = mujoco.mj_stateSize(m, self._state_spec)
-        self._jac = np.zeros((6, m.nv))
-        self._minv_jt = np.zeros((6, m.nv))
+        self._state_size = mujoco.mj_stateSize(self.model, self._state_spec)
         self._contacts: frozenset | None = None
         self._renderer = None
-
-    # --- robot state ------------------------------------------------------------------------
-    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Tool-centre position [m] and orientation quaternion (w, x, y, z), world frame."""
-        return self.data.site_xpos[self.tcp_id].copy(), mat_to_quat(self.data.site_xmat[self.tcp_id])
-
-    def gripper_width(self) -> float:
-        """Distance between the two pad surfaces [m]."""
-        return float(self.data.qpos[self.finger_qpos].sum())
-
-    def proprio(self) -> np.ndarray:
-        """(22,) float32: arm joint pos (7), arm joint vel (7), TCP pos (3), TCP quat (4), width (1)."""
-        pos, quat = self.ee_pose()
-        d = self.data
-        return np.concatenate(
-            [d.qpos[self.arm_qpos], d.qvel[self.arm_dof], pos, quat, [self.gripper_width()]]
-        ).astype(np.float32)
-
-    def reset_robot(self, arm_qpos=None, gripper_open: bool = True) -> None:
-        """Reset all physics state (positions, velocities, solver warm start, time, mocap), place
-        the arm (default: home posture) and target the current pose."""
-        mujoco.mj_resetData(self.model, self.data)
-        d = self.data
-        d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
-        d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0
-        d.qvel[:] = 0.0
-        self.command_gripper(close=not gripper_open)
-        d.act[self.gripper_act] = d.qpos[self.finger_qpos]
-        d.qfrc_applied[:] = 0.0
-        self.forward()
-        self.hold_current_pose()
-
-    def solve_ik(self, pos, quat, iters: int = 100, tol: float = 1e-5) -> bool:
-        """Set the arm joints so the TCP reaches (pos [m], quat w,x,y,z), by damped least squares
-        from the current joints, within joint limits. For placing the robot at reset (it teleports
-        the arm; velocities are zeroed). Returns whether the pose was reached within ``tol``."""
-        m, d = self.model, self.data
-        quat = np.asarray(quat, dtype=float)
-        err = np.zeros(6)
-        ok = False
-        for _ in range(iters):
-            mujoco.mj_kinematics(m, d)
-            err[:3] = np.asarray(pos) - d.site_xpos[self.tcp_id]
-            mujoco.mju_subQuat(err[3:], quat, mat_to_quat(d.site_xmat[self.tcp_id]))  # body frame of the TCP
-            err[3:] = d.site_xmat[self.tcp_id].reshape(3, 3) @ err[3:]  # to world frame
-            if np.linalg.norm(err) < tol:
-                ok = True
-                break
-            mujoco.mj_jacSite(m, d, self._jac[:3], self._jac[3:], self.tcp_id)
-            jac = self._jac[:, self.arm_dof]
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), err)
-            q = d.qpos[self.arm_qpos] + dq
-            d.qpos[self.arm_qpos] = np.clip(q, self.arm_lower, self.arm_upper)
-        d.qvel[:] = 0.0
-        self.forward()
-        return ok
-
-    def hold_current_pose(self) -> None:
-        """Point the controller target at the current TCP pose (after teleporting the arm)."""
-        pos, quat = self.ee_pose()
-        self.data.mocap_pos[self.mocap_id] = pos
-        self.data.mocap_quat[self.mocap_id] = quat
-
-    # --- control ----------------------------------------------------------------------------
-    def command_gripper(self, close: bool) -> None:
-        """Drive both fingers closed (or open) at the configured finger speed, with the finger
-        setpoints kept within ``grip_force / kp`` of the fingers (anti-windup: a squeeze that
-        has saturated does not leave the setpoint far inside the object, so opening starts at
-        once). See :mod:`tacbench.sim.panda`."""
-        d = self.data
-        v = self.cfg.robot.finger_speed
-        d.ctrl[self.gripper_ids] = -v if close else v
-        q = d.qpos[self.finger_qpos]
-        lead = self.cfg.robot.grip_force / FINGER_KP
-        d.act[self.gripper_act] = np.clip(d.act[self.gripper_act], q - lead, q + lead)
-
-    def gripper_settled(self) -> bool:
-        """The last open or close motion has ended: both fingers have stopped, each blocked by
-        an object (squeezing with at least 90% of the grip force) or at the end of its travel."""
-        d = self.data
-        robot = self.cfg.robot
-        stopped = np.abs(d.qvel[self.finger_dof]) < 0.2 * robot.finger_speed
-        squeezing = np.abs(d.actuator_force[self.gripper_ids]) >= 0.9 * robot.grip_force
-        setpoint = d.act[self.gripper_act]
-        at_end = (setpoint <= 1e-6) | (setpoint >= FINGER_TRAVEL - 1e-6)
-        return bool((stopped & (squeezing | at_end)).all())
-
-    def apply_action(self, action: np.ndarray) -> None:
-        """Set controller targets from one (7,) action in [-1, 1] (no stepping)."""
-        c = self.cfg.controller
-        m, d = self.model, self.data
-        a = np.clip(action, -1.0, 1.0)
-        pos, quat = self.ee_pose()
-        tpos, tquat = ctl.update_target(
-            d.mocap_pos[self.mocap_id], d.mocap_quat[self.mocap_id], pos, quat,
-            a[:3] * c.pos_limit, a[3:6] * c.rot_limit, c,
-        )
-        d.mocap_pos[self.mocap_id] = tpos
-        d.mocap_quat[self.mocap_id] = tquat
-        self.command_gripper(close=a[6] > 0.0)
-
-        # Null-space posture torque, held over the substeps. M^-1 J^T from MuJoCo's factorised
-        # inertia of the whole system (so the fingers' inertia is included).
-        mujoco.mj_jacSite(m, d, self._jac[:3], self._jac[3:], self.tcp_id)
-        mujoco.mj_solveM(m, d, self._minv_jt, self._jac)
-        d.qfrc_applied[self.arm_dof] = ctl.posture_torque(
-            d.qpos[self.arm_qpos], self.q_home, self._jac[:, self.arm_dof], self._minv_jt[:, self.arm_dof].T,
-            self.arm_lower, self.arm_upper, c,
-        )
 
     def step(self, nstep: int | None = None) -> bool:
         """Advance ``nstep`` physics steps (default: one control period). Returns False if the
@@ -337,3 +309,119 @@ class World:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class World(WorldBase):
+    """The Panda platform's world: the arm, its impedance controller (a mocap target) and the
+    gripper, on :class:`WorldBase`. One action is (7,): TCP translation and rotation deltas and
+    the gripper command (``tacbench.envs.TacBenchEnv``)."""
+
+    action_dim = 7
+    proprio_dim = 22
+    gripper_dims = (6,)
+
+    def __init__(self, spec: mujoco.MjSpec, names: RobotNames, cfg: SimConfig):
+        cfg = cfg.for_platform("panda")
+        super().__init__(spec, names, cfg)
+        m = self.model
+        self.arm_qpos = np.array([m.joint(j).qposadr[0] for j in names.arm_joints])
+        self.arm_dof = np.array([m.joint(j).dofadr[0] for j in names.arm_joints])
+        self.arm_lower = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 0].copy()
+        self.arm_upper = m.jnt_range[[m.joint(j).id for j in names.arm_joints], 1].copy()
+        self.tcp_id = m.site(names.tcp_site).id
+        # Distance [m] from the TCP down to the fingertips along the hand's approach axis.
+        self.fingertip_offset = float(m.site(names.fingertips_site).pos[2] - m.site(names.tcp_site).pos[2])
+        self.mocap_id = m.body("ee_target").mocapid[0]
+        self.fingers = Fingers(m, names.finger_joints, names.gripper_actuators, cfg.robot)
+        self.finger_qpos, self.finger_dof = self.fingers.qpos, self.fingers.dof
+        self.gripper_ids, self.gripper_act = self.fingers.actuators, self.fingers.act  # act: the finger setpoints
+        self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
+        self._jac = np.zeros((6, m.nv))
+        self._minv_jt = np.zeros((6, m.nv))
+
+    # --- robot state ------------------------------------------------------------------------
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tool-centre position [m] and orientation quaternion (w, x, y, z), world frame."""
+        return self.data.site_xpos[self.tcp_id].copy(), mat_to_quat(self.data.site_xmat[self.tcp_id])
+
+    def gripper_width(self) -> float:
+        """Distance between the two pad surfaces [m]."""
+        return self.fingers.width(self.data)
+
+    def tcp_positions(self) -> list[np.ndarray]:
+        """The TCP position [m] of each arm (one here)."""
+        return [self.data.site_xpos[self.tcp_id].copy()]
+
+    def proprio(self) -> np.ndarray:
+        """(22,) float32: arm joint pos (7), arm joint vel (7), TCP pos (3), TCP quat (4), width (1)."""
+        pos, quat = self.ee_pose()
+        d = self.data
+        return np.concatenate(
+            [d.qpos[self.arm_qpos], d.qvel[self.arm_dof], pos, quat, [self.gripper_width()]]
+        ).astype(np.float32)
+
+    def reset_robot(self, arm_qpos=None, gripper_open: bool = True) -> None:
+        """Reset all physics state (positions, velocities, solver warm start, time, mocap), place
+        the arm (default: home posture) and target the current pose."""
+        mujoco.mj_resetData(self.model, self.data)
+        d = self.data
+        d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
+        d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0
+        d.qvel[:] = 0.0
+        self.command_gripper(close=not gripper_open)
+        d.act[self.gripper_act] = d.qpos[self.finger_qpos]
+        d.qfrc_applied[:] = 0.0
+        self.forward()
+        self.hold_current_pose()
+
+    def solve_ik(self, pos, quat, iters: int = 100, tol: float = 1e-5) -> bool:
+        """Set the arm joints so the TCP reaches (pos [m], quat w,x,y,z), by damped least squares
+        from the current joints, within joint limits (:func:`solve_ik`). For placing the robot at
+        reset (it teleports the arm; velocities are zeroed). Returns whether the pose was
+        reached within ``tol``."""
+        ok = solve_ik(self.model, self.data, self.tcp_id, self.arm_qpos, self.arm_dof, self.arm_lower,
+                      self.arm_upper, pos, quat, iters, tol)
+        self.forward()
+        return ok
+
+    def hold_current_pose(self) -> None:
+        """Point the controller target at the current TCP pose (after teleporting the arm)."""
+        pos, quat = self.ee_pose()
+        self.data.mocap_pos[self.mocap_id] = pos
+        self.data.mocap_quat[self.mocap_id] = quat
+
+    # --- control ----------------------------------------------------------------------------
+    def command_gripper(self, close: bool) -> None:
+        """Drive both fingers closed (or open) at the configured finger speed
+        (:meth:`tacbench.sim.gripper.Fingers.command`, with its anti-windup)."""
+        self.fingers.command(self.data, close)
+
+    def gripper_settled(self) -> bool:
+        """The last open or close motion has ended (:meth:`tacbench.sim.gripper.Fingers.settled`)."""
+        return self.fingers.settled(self.data)
+
+    def apply_action(self, action: np.ndarray) -> None:
+        """Set controller targets from one (7,) action in [-1, 1] (no stepping)."""
+        c = self.cfg.controller
+        m, d = self.model, self.data
+        a = np.clip(action, -1.0, 1.0)
+        pos, quat = self.ee_pose()
+        tpos, tquat = ctl.update_target(
+            d.mocap_pos[self.mocap_id], d.mocap_quat[self.mocap_id], pos, quat,
+            a[:3] * c.pos_limit, a[3:6] * c.rot_limit, c,
+        )
+        d.mocap_pos[self.mocap_id] = tpos
+        d.mocap_quat[self.mocap_id] = tquat
+        self.command_gripper(close=a[6] > 0.0)
+
+        # Null-space posture torque, held over the substeps. M^-1 J^T from MuJoCo's factorised
+        # inertia of the whole system (so the fingers' inertia is included).
+        mujoco.mj_jacSite(m, d, self._jac[:3], self._jac[3:], self.tcp_id)
+        mujoco.mj_solveM(m, d, self._minv_jt, self._jac)
+        d.qfrc_applied[self.arm_dof] = ctl.posture_torque(
+            d.qpos[self.arm_qpos], self.q_home, self._jac[:, self.arm_dof], self._minv_jt[:, self.arm_dof].T,
+            self.arm_lower, self.arm_upper, c,
+        )
+
+
+register_platform(Platform("panda", PandaConfig, _build_panda, World))

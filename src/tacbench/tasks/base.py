@@ -28,6 +28,8 @@ class Task:
 
     Class attributes:
         name: registry name (snake_case); the Gymnasium id is ``TacBench/<CamelName>-v0``.
+        platform: the robot platform the task runs on (``tacbench.sim.PLATFORMS``): ``"panda"``
+            (default; the 14 tasks of the paper) or ``"aloha"`` (two arms).
         max_episode_steps: episode length in control steps.
         success_hold_s: how long [s] the success predicate must hold to count as success.
         REWARD_RANGE: (low, high), the bounds of :meth:`dense_reward` per control step. The
@@ -46,12 +48,13 @@ class Task:
             expert's episode never falls by more than 5 % of ``REWARD_RANGE[1]`` from one phase
             to the next before success) and doing nothing does not pay (the zero action earns
             less than 10 % of ``max_episode_steps * REWARD_RANGE[1]``). All fourteen tasks
-            are marked: the insertion family (peg, plug, USB, blind, bulb) since its reward
-            stopped paying a dropped connector (see
-            :class:`~tacbench.tasks._insertion.InsertionTask`).
+            of the paper are marked (the insertion family, peg, plug, USB, blind and bulb,
+            since its reward stopped paying a dropped connector: see
+            :class:`~tacbench.tasks._insertion.InsertionTask`), and so is the ALOHA handover.
     """
 
     name: ClassVar[str] = ""
+    platform: ClassVar[str] = "panda"
     max_episode_steps: ClassVar[int] = 200
     success_hold_s: ClassVar[float] = 0.5
     REWARD_RANGE: ClassVar[tuple[float, float]] = (-np.inf, np.inf)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
+from tacbench.sim import PLATFORMS
 from tacbench.tasks.base import Task
 
 _TASKS: dict[str, type[Task]] = {}
@@ -34,17 +35,20 @@ def _discover() -> None:
     _discovered = True
 
 
-def list_tasks(rl_tuned: bool | None = None) -> list[str]:
+def list_tasks(rl_tuned: bool | None = None, platform: str | None = None) -> list[str]:
     """Names of the registered tasks, sorted: all of them (default), or with ``rl_tuned=True``
     only those whose dense reward is shaped for reinforcement learning (``Task.rl_tuned``; see
     :class:`~tacbench.tasks.base.Task` for how they were chosen), with ``rl_tuned=False`` only the
-    others."""
+    others; ``platform`` keeps only the tasks of that robot platform (``"panda"``: the paper's
+    14 tasks; ``"aloha"``)."""
     _discover()
-    if rl_tuned is None:
-        return sorted(_TASKS)
-    if not isinstance(rl_tuned, bool):
+    if rl_tuned is not None and not isinstance(rl_tuned, bool):
         raise ValueError(f"rl_tuned must be True, False or None, got {rl_tuned!r}")
-    return sorted(name for name, cls in _TASKS.items() if cls.rl_tuned is rl_tuned)
+    if platform is not None:
+        if platform not in PLATFORMS:
+            raise ValueError(f"unknown robot platform {platform!r}; valid: {sorted(PLATFORMS)}")
+    return sorted(name for name, cls in _TASKS.items()
+                  if (rl_tuned is None or cls.rl_tuned is rl_tuned) and (platform is None or cls.platform == platform))
 
 
 def get_task(name: str) -> type[Task]:

@@ -1,0 +1,132 @@
+"""The ALOHA platform: ViperX kinematics, joint-space PD control, grippers, configs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tacbench.sim import AlohaConfig, PandaConfig, SimConfig, make_world, new_scene
+from tacbench.sim.aloha import BASE_X, BASE_Y, HAND_OFFSET, VX300S
+from tacbench.sim.transforms import axis_angle_quat, quat_mul
+
+
+def _world(**robot):
+    cfg = SimConfig(robot=AlohaConfig(**robot)) if robot else SimConfig()
+    spec, names = new_scene(cfg, "aloha")
+    return make_world(spec, names, cfg, "aloha")
+
+
+def test_zero_posture_matches_the_published_link_offsets():
+    """At zero joint angles the ViperX is an L: up 0.079 + 0.048 + 0.3 m, forward 0.0596 + 0.2 +
+    0.1 + 0.0697 m to the wrist-rotate axis, then the hand along the same line."""
+    w = _world()
+    w.reset_robot(arm_qpos=np.zeros(6))
+    up = sum(v[0][2] for v in VX300S)
+    forward = sum(v[0][0] for v in VX300S) + HAND_OFFSET
+    for k, sign in ((0, 1.0), (1, -1.0)):
+        hand = w.data.xpos[w.model.body(w.names.arms[k].hand_body).id]
+        # The left arm faces -y, the right arm +y.
+        np.testing.assert_allclose(hand, [BASE_X, sign * (BASE_Y - forward), up], atol=1e-9)
+        tcp = w.ee_pose(k)[0]
+        assert tcp[2] == pytest.approx(up, abs=1e-9) and sign * (tcp[1] - hand[1]) < -0.03  # beyond the hand
+
+
+def test_home_posture_points_both_hands_down_over_the_table():
+    w = _world()
+    w.reset_robot()
+    for k, sign in ((0, 1.0), (1, -1.0)):
+        pos, _ = w.ee_pose(k)
+        np.testing.assert_allclose(pos, [BASE_X, sign * (BASE_Y - 0.3), 0.2], atol=2e-3)
+        z = w.data.site_xmat[w.arms[k].tcp].reshape(3, 3)[:, 2]
+        np.testing.assert_allclose(z, [0, 0, -1], atol=2e-3)
+
+
+def test_zero_action_holds_and_joint_targets_track():
+    w = _world()
+    w.reset_robot()
+    start = [w.ee_pose(k)[0] for k in (0, 1)]
+    for _ in range(20):
+        w.apply_action(np.zeros(14))
+        assert w.step()
+    for k in (0, 1):
+        np.testing.assert_allclose(w.ee_pose(k)[0], start[k], atol=1e-4)  # gravity compensated
+    a = np.zeros(14)
+    a[1], a[7 + 2] = 1.0, -1.0  # left shoulder forward, right elbow up
+    q0 = [w.data.qpos[arm.qpos].copy() for arm in w.arms]
+    for _ in range(5):
+        w.apply_action(a)
+        w.step()
+    for _ in range(15):
+        w.apply_action(np.zeros(14))
+        w.step()
+    step = w.cfg.robot.joint_step
+    assert w.data.qpos[w.arms[0].qpos][1] - q0[0][1] == pytest.approx(5 * step, abs=0.01)
+    assert w.data.qpos[w.arms[1].qpos][2] - q0[1][2] == pytest.approx(-5 * step, abs=0.01)
+    np.testing.assert_allclose(np.delete(w.data.qpos[w.arms[0].qpos], 1), np.delete(q0[0], 1), atol=0.01)
+
+
+def test_targets_stay_near_a_blocked_arm_and_within_limits():
+    w = _world(max_joint_error=0.1)
+    w.reset_robot()
+    a = np.zeros(14)
+    a[2] = 1.0  # drive the left elbow down into the table
+    for _ in range(60):
+        w.apply_action(a)
+        w.step()
+        arm = w.arms[0]
+        err = w.joint_targets(0) - w.data.qpos[arm.qpos]
+        assert np.abs(err).max() <= 0.1 + w.cfg.robot.joint_step
+        assert (w.joint_targets(0) >= arm.lower - 1e-12).all() and (w.joint_targets(0) <= arm.upper + 1e-12).all()
+
+
+def test_cartesian_steps_reach_a_pose_and_fingers_close_at_their_speed():
+    w = _world()
+    w.reset_robot()
+    goal = np.array([0.40, 0.05, 0.08])
+    quat = quat_mul(axis_angle_quat((0, 0, 1), 0.3), w.ee_pose(0)[1])
+    for t in range(60):
+        a = np.zeros(14)
+        a[:6] = w.joint_step_towards(0, goal, quat)
+        a[6] = 1.0
+        w.apply_action(a)
+        w.step()
+        if t == 9:
+            closed = w.cfg.robot.finger_speed * 10 / w.cfg.control_hz
+            assert 0.08 - w.gripper_width(0) == pytest.approx(2 * closed, rel=0.15)
+    pos, q = w.ee_pose(0)
+    np.testing.assert_allclose(pos, goal, atol=1e-3)
+    assert abs(abs(float(np.dot(q, quat))) - 1.0) < 1e-4
+    assert w.gripper_settled(0) and w.gripper_width(0) < 1e-4
+
+
+def test_configs_and_platforms_are_checked():
+    with pytest.raises(ValueError, match="home_qpos"):
+        AlohaConfig(home_qpos=(0.0,) * 5)
+    with pytest.raises(ValueError, match="outside joint limits"):
+        AlohaConfig(home_qpos=(0.0, -3.0, 0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="joint_step"):
+        AlohaConfig(joint_step=0.0)
+    with pytest.raises(ValueError, match="AlohaConfig.pad_size"):
+        AlohaConfig(pad_size=(0.0, 0.02))
+    with pytest.raises(ValueError, match="needs SimConfig.robot to be a AlohaConfig"):
+        new_scene(SimConfig(robot=PandaConfig()), "aloha")
+    with pytest.raises(ValueError, match="unknown robot platform"):
+        new_scene(SimConfig(), "ur5")
+    with pytest.raises(ValueError, match="Panda only"):
+        new_scene(SimConfig(robot_visual="mesh"), "aloha")
+    with pytest.raises(ValueError, match="SimConfig.robot"):
+        SimConfig(robot="aloha")
+    assert dataclasses.replace(AlohaConfig(), grip_force=10.0).grip_force == 10.0
+
+
+def test_four_pads_carry_the_sensor():
+    import tacbench
+
+    env = tacbench.make("bimanual_handover", sensor="flexitac", observe_rgb=False)
+    obs, _ = env.reset(seed=0)
+    keys = [k for k in obs if k.startswith("tactile_")]
+    assert keys == ["tactile_left_left", "tactile_left_right", "tactile_right_left", "tactile_right_right"]
+    assert all(obs[k].shape == (16, 16) for k in keys)
+    assert obs["proprio"].shape == (40,) and env.action_space.shape == (14,)
+    assert env.tactile_raw()["depth"].shape[0] == 4
+    env.close()
