@@ -6,6 +6,8 @@
 # floor), tactile FD, the phantom-contact metric and CLRS; the first model also measures CLRS with
 # oracle and random goals (they depend on the IDM only). With POLICY_ROOT set, the reachability
 # gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal.
+# GOALS sets the first model's CLRS goals (default model,oracle,random; `model` when another run has
+# measured the oracle and random goals for the task).
 # Resumable: finished collections are reopened, trainings resume or return at once, evaluations
 # whose results file exists are skipped; rerun the same command in a later session to continue.
 # Usage: bash benchmarks/tables345_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
@@ -31,7 +33,7 @@ for task in $TASKS; do
     > "$dir/collect.json" 2> "$dir/collect.log"
   tacbench wm train --model idm --preset cpu --data "$dir/data" --out "$dir/idm" --device cpu --no-progress \
     > "$dir/train_idm.log" 2>&1
-  goals=model,oracle,random
+  goals=${GOALS:-model,oracle,random}
   for m in $MODELS; do  # each model is evaluated as soon as it is trained
     tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
       > "$dir/train_$m.log" 2>&1

@@ -10,10 +10,11 @@ import sys
 def _cmd_list(args: argparse.Namespace) -> int:
     import tacbench
     from tacbench.envs import gym_id
+    from tacbench.tasks import get_task
 
     print("tasks:")
     for name in tacbench.list_tasks():
-        print(f"  {name:24s} {gym_id(name)}")
+        print(f"  {name:24s} {gym_id(name):36s} {get_task(name).platform}")
     print("sensors:")
     for name in tacbench.list_sensors():
         print(f"  {name}")
