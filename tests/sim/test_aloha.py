@@ -130,3 +130,33 @@ def test_four_pads_carry_the_sensor():
     assert obs["proprio"].shape == (40,) and env.action_space.shape == (14,)
     assert env.tactile_raw()["depth"].shape[0] == 4
     env.close()
+
+
+def test_env_config_names_the_platforms_robot():
+    """env.cfg resolves SimConfig.robot (None) for the task's platform, so a stored config names
+    the robot, and Panda stores written before the platforms existed still reopen."""
+    import dataclasses as dc
+
+    import tacbench
+    from tacbench.data.store import _without_defaults, jsonable
+    from tacbench.envs import EnvConfig
+
+    panda = tacbench.make("stack_cube", observe_rgb=False)
+    aloha = tacbench.make("bimanual_handover", observe_rgb=False)
+    assert panda.unwrapped.cfg.sim.robot == PandaConfig() and aloha.unwrapped.cfg.sim.robot == AlohaConfig()
+    default = jsonable(dc.asdict(EnvConfig()))
+    old = jsonable(dc.asdict(EnvConfig(observe_rgb=False, sim=SimConfig(robot=PandaConfig()))))  # as stored before
+    assert _without_defaults(jsonable(dc.asdict(panda.unwrapped.cfg)), default) == _without_defaults(old, default)
+    panda.close()
+    aloha.close()
+
+
+def test_layers_built_for_the_panda_refuse_other_platforms(tmp_path):
+    from tacbench.tasks import require_platform
+
+    require_platform("stack_cube", "panda", "x")
+    with pytest.raises(ValueError, match="PPO baseline supports the 'panda' platform's tasks only"):
+        pytest.importorskip("stable_baselines3")
+        from tacbench.rl.ppo import RLConfig, train
+
+        train(RLConfig(task="bimanual_handover", timesteps=10, out=str(tmp_path / "rl")))

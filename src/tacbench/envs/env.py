@@ -152,17 +152,19 @@ class TacBenchEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, task: str, cfg: EnvConfig | None = None, render_mode: str | None = "rgb_array"):
-        self.cfg = cfg or EnvConfig()
+        cfg = cfg or EnvConfig()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.task = get_task(task)()
+        platform = self.task.platform
+        # ``cfg`` with the robot resolved for the task's platform (SimConfig.robot None: its
+        # defaults), so that ``env.cfg`` and the configs stored from it name the robot exactly.
+        self.cfg = dataclasses.replace(cfg, sim=cfg.sim.for_platform(platform))
         self.sensor = sensors.get_sensor(self.cfg.sensor)
         self.touch = Touch(self.sensor, self.cfg.tactile_mode, self.cfg.marker_dropout, self.cfg.marker_noise_px,
                            self.cfg.tactile_randomize)
-        platform = self.task.platform
-        sim_cfg = self.cfg.sim.for_platform(platform)
-        sim_cfg = dataclasses.replace(sim_cfg, robot=robot_config_for(self.sensor, sim_cfg.robot))
+        sim_cfg = dataclasses.replace(self.cfg.sim, robot=robot_config_for(self.sensor, self.cfg.sim.robot))
         spec, names = new_scene(sim_cfg, platform)
         names = self.touch.mount(spec, names, sim_cfg.robot)
         self.task.build(spec)

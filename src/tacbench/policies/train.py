@@ -53,7 +53,12 @@ def _dataset(cfg: TrainConfig):
     from tacbench.data.dataset import DatasetConfig, WindowDataset, training_resize
     from tacbench.data.store import EpisodeStore
 
-    resize = training_resize(EpisodeStore.open(cfg.data), cfg.camera_size, cfg.tactile_size)
+    from tacbench.tasks import require_platform
+
+    store = EpisodeStore.open(cfg.data)
+    # The runner decodes the Panda's one gripper command (RunnerConfig.gripper_dim).
+    require_platform(store.task, "panda", "policy training")
+    resize = training_resize(store, cfg.camera_size, cfg.tactile_size)
     return WindowDataset(DatasetConfig(path=cfg.data, obs_horizon=cfg.obs_horizon, action_horizon=cfg.action_horizon,
                                        resize=resize, episodes=cfg.episodes, normalize=True))
 

@@ -241,10 +241,10 @@ def train(cfg: RLConfig) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
 
-    from tacbench.tasks import get_task
+    from tacbench.tasks import require_platform
     from tacbench.training.checkpoint import latest_checkpoint, load_state, load_weights
 
-    get_task(cfg.task)
+    require_platform(cfg.task, "panda", "the PPO baseline")  # a 7-D action and two pads
     obs_keys(cfg.obs, cfg.sensor)
     run = Path(cfg.out)
     _check_resume(run, cfg)

@@ -60,6 +60,15 @@ def get_task(name: str) -> type[Task]:
         raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(_TASKS))}") from None
 
 
+def require_platform(task: str, platform: str, what: str) -> None:
+    """Raise ValueError unless ``task`` runs on ``platform``: for the layers built for one
+    robot's action and observation layout (``what`` names the feature)."""
+    actual = get_task(task).platform
+    if actual != platform:
+        raise ValueError(f"{what} supports the {platform!r} platform's tasks only; task {task!r} runs on "
+                         f"{actual!r} (a {get_task(task).__name__} has its own action and observation layout)")
+
+
 def camel_name(name: str) -> str:
     """``stack_cube`` -> ``StackCube``."""
     return "".join(part.capitalize() for part in name.split("_"))

@@ -213,7 +213,11 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
     from tacbench.data.dataset import default_collate, episode_split
     from tacbench.data.store import EpisodeStore
 
-    n_eps = len(EpisodeStore.open(cfg.data).episodes(success_only=True))
+    from tacbench.tasks import require_platform
+
+    store = EpisodeStore.open(cfg.data)
+    require_platform(store.task, "panda", "world-model training")  # two pads (models.TACTILE_KEYS)
+    n_eps = len(store.episodes(success_only=True))
     train_eps, val_eps = episode_split(n_eps, cfg.val_fraction, cfg.seed)
     ds = dataset(cfg, train_eps)
     index = valid_indices(ds)
