@@ -17,12 +17,14 @@ def _world(**robot):
 
 
 def test_zero_posture_matches_the_published_link_offsets():
-    """At zero joint angles the ViperX is an L: up 0.079 + 0.048 + 0.3 m, forward 0.0596 + 0.2 +
-    0.1 + 0.0697 m to the wrist-rotate axis, then the hand along the same line."""
+    """At zero joint angles the ViperX is an L: up 0.079 + 0.04805 + 0.3 m, forward 0.05955 +
+    0.2 + 0.1 + 0.069744 m to the wrist-rotate axis (the Interbotix vx300s numbers, written
+    out here, not read from the code), then the hand along the same line."""
     w = _world()
     w.reset_robot(arm_qpos=np.zeros(6))
-    up = sum(v[0][2] for v in VX300S)
-    forward = sum(v[0][0] for v in VX300S) + HAND_OFFSET
+    up = 0.42705
+    forward = 0.429294 + HAND_OFFSET
+    assert len(VX300S) == 6
     for k, sign in ((0, 1.0), (1, -1.0)):
         hand = w.data.xpos[w.model.body(w.names.arms[k].hand_body).id]
         # The left arm faces -y, the right arm +y.
@@ -69,14 +71,17 @@ def test_targets_stay_near_a_blocked_arm_and_within_limits():
     w = _world(max_joint_error=0.1)
     w.reset_robot()
     a = np.zeros(14)
-    a[2] = 1.0  # drive the left elbow down into the table
+    a[2] = 1.0  # drive the left elbow down until the arm jams (its hand meets its own base)
+    arm = w.arms[0]
+    lags = []
     for _ in range(60):
         w.apply_action(a)
-        w.step()
-        arm = w.arms[0]
-        err = w.joint_targets(0) - w.data.qpos[arm.qpos]
-        assert np.abs(err).max() <= 0.1 + w.cfg.robot.joint_step
+        err = w.joint_targets(0) - w.data.qpos[arm.qpos]  # right after the action: the clip itself
+        assert np.abs(err).max() <= 0.1 + 1e-12
         assert (w.joint_targets(0) >= arm.lower - 1e-12).all() and (w.joint_targets(0) <= arm.upper + 1e-12).all()
+        lags.append(err[2])
+        w.step()
+    assert max(lags) == pytest.approx(0.1)  # the elbow was blocked and its target held 0.1 rad ahead
 
 
 def test_cartesian_steps_reach_a_pose_and_fingers_close_at_their_speed():

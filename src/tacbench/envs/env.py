@@ -23,7 +23,8 @@ class EnvConfig:
     """Everything that defines an environment instance besides the task.
 
     Attributes:
-        sensor: tactile sensor on both finger pads (``tacbench.list_sensors()``).
+        sensor: tactile sensor on every finger pad (``tacbench.list_sensors()``; two on the
+            Panda, four on ALOHA).
         sim: physics, control rate, camera size, robot and controller settings.
         observe_rgb: render the workspace camera into ``obs["rgb"]`` each step.
         max_episode_steps: episode length in control steps (default: the task's).
@@ -31,7 +32,7 @@ class EnvConfig:
         obs_state: add ``obs["state"]``, the task's visible low-dimensional state (object,
             goal and fixture poses a perfect camera could see; see ``Task.STATE_FIELDS``) and
             each visible position relative to the TCP (:func:`state_layout`).
-        tactile_mode: what ``tactile_left`` / ``tactile_right`` hold
+        tactile_mode: what the ``tactile_*`` observations hold
             (:mod:`tacbench.sensors.outputs`): ``image`` (default: the sensor's own output,
             optical RGB or FlexiTac map), ``depth`` (the indentation map [m] at the native
             grid), ``marker_flow`` (optical sensors: per-marker displacement [px] and
@@ -269,10 +270,11 @@ class TacBenchEnv(gym.Env):
         return self._expert_cache[1].copy()
 
     def tactile_raw(self) -> dict[str, np.ndarray]:
-        """Raw touch behind the last tactile observation: ``depth`` (2, H, W) [m] and ``shear``
-        (2, H, W, 2) [m] at the sensor's native depth resolution in each pad's frame (see
-        :mod:`tacbench.sensors.contact`), ``normal_force`` (2,) [N], ``tangential_force``
-        (2, 2) [N] (pad frame); for FlexiTac ``counts``; left pad first. Empty for
+        """Raw touch behind the last tactile observation, one row per pad (P = 2 on the Panda,
+        4 on ALOHA, in the order of the ``tactile_*`` keys): ``depth`` (P, H, W) [m] and
+        ``shear`` (P, H, W, 2) [m] at the sensor's native depth resolution in each pad's frame
+        (see :mod:`tacbench.sensors.contact`), ``normal_force`` (P,) [N], ``tangential_force``
+        (P, 2) [N] (pad frame); for FlexiTac ``counts``. Empty for
         ``sensor="none"``."""
         return self.touch.raw()
 

@@ -106,7 +106,7 @@ class Touch:
             self.variation = [sensors.sample_variation(self.sensor, rng) for _ in self.labels]
 
     def gel_events(self) -> dict[str, Any]:
-        """``pad_penetration_mm`` (left, right): the deepest indentation of each pad at the last
+        """``pad_penetration_mm`` (one per pad, in ``labels`` order): the deepest indentation of each pad at the last
         observation, before the renderer's ``max_depth_mm`` clip; ``gel_overpress``: True when
         a pad was indented deeper than its gel (or film) is thick, i.e. the object was driven
         through the elastomer into the finger behind it (the simulation does not always stop it:
@@ -117,7 +117,7 @@ class Touch:
                 "gel_overpress": bool(self.active and float(pen.max()) > self.sensor.gel_thickness_m)}
 
     def observe(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """``tactile_left`` / ``tactile_right`` observations at the current state."""
+        """The ``tactile_<label>`` observation of every pad at the current state."""
         if not self.active:
             return {}
         reading = self._reader.read(model, data)

@@ -52,7 +52,6 @@ class _Loss(torch.nn.Module):
 def _dataset(cfg: TrainConfig):
     from tacbench.data.dataset import DatasetConfig, WindowDataset, training_resize
     from tacbench.data.store import EpisodeStore
-
     from tacbench.tasks import require_platform
 
     store = EpisodeStore.open(cfg.data)

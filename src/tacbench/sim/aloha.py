@@ -263,8 +263,9 @@ class AlohaWorld(WorldBase):
         self.forward()
 
     def solve_ik(self, arm: int, pos, quat, iters: int = 100, tol: float = 1e-5) -> bool:
-        """Teleport arm ``arm`` so its TCP reaches (pos, quat) (:func:`tacbench.sim.world.solve_ik`)
-        and aim its servos there. Returns whether the pose was reached within ``tol``."""
+        """Teleport arm ``arm`` so its TCP reaches (pos, quat) (:func:`tacbench.sim.world.solve_ik`;
+        every velocity of the model is zeroed, as for a reset) and aim its servos there. Returns
+        whether the pose was reached within ``tol``."""
         a = self.arms[arm]
         ok = solve_ik(self.model, self.data, a.tcp, a.qpos, a.dof, a.lower, a.upper, pos, quat, iters, tol)
         self.data.ctrl[a.servos] = self.data.qpos[a.qpos]
@@ -273,9 +274,11 @@ class AlohaWorld(WorldBase):
 
     def joint_step_towards(self, arm: int, pos, quat, speed: float = 1.0) -> np.ndarray:
         """(6,) joint-target deltas in action units that move arm ``arm``'s TCP towards
-        (pos, quat) by one damped-least-squares step from its current *target* posture: the
-        Cartesian error is clipped to ``speed`` x (10 mm, 0.05 rad) and mapped through the
-        Jacobian at the measured posture. For experts."""
+        (pos, quat): the Cartesian error, clipped to ``speed`` x (10 mm, 0.05 rad), is mapped
+        through the Jacobian at the measured posture (damped least squares) to a joint step dq,
+        and the deltas set the new servo targets to the *measured* joints plus dq (they also
+        cancel the servo's lag behind its old target). The clip to [-1, 1] (``joint_step`` per
+        unit) can shorten a step. For experts."""
         a = self.arms[arm]
         err = site_pose_error(self.data, a.tcp, pos, quat)
         for part, lim in ((slice(0, 3), 0.01 * speed), (slice(3, 6), 0.05 * speed)):
@@ -285,8 +288,7 @@ class AlohaWorld(WorldBase):
         mujoco.mj_jacSite(self.model, self.data, self._jac[:3], self._jac[3:], a.tcp)
         j = self._jac[:, a.dof]
         dq = j.T @ np.linalg.solve(j @ j.T + 1e-3 * np.eye(6), err)
-        # From the target posture: the servo lags, so stepping from the target avoids re-adding it.
-        dq += self.data.qpos[a.qpos] - self.data.ctrl[a.servos]
+        dq += self.data.qpos[a.qpos] - self.data.ctrl[a.servos]  # from the measured joints
         return np.clip(dq / self.cfg.robot.joint_step, -1.0, 1.0)
 
     # --- control ----------------------------------------------------------------------------

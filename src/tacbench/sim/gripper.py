@@ -9,7 +9,7 @@ integrates it into a position setpoint (its activation, clamped to the finger tr
 the finger to it with a stiff PD servo whose force is clipped to ``grip_force``. A free finger so
 moves at ``finger_speed``; a finger blocked by an object keeps its setpoint running ahead until
 the squeeze reaches ``grip_force`` (at 0.05 m/s and kp = 20000 N/m that takes 20 ms, plus the
-time the gel takes to compress). :func:`command_fingers` keeps the setpoint within
+time the gel takes to compress). :meth:`Fingers.command` keeps the setpoint within
 ``grip_force / kp`` of the finger at every control step (anti-windup, as a real servo drive
 limits its following error), so opening starts at once whatever the squeeze was.
 

@@ -88,7 +88,7 @@ class Task:
         raise NotImplementedError
 
     def expert_action(self, world: World) -> np.ndarray:
-        """The privileged expert's (7,) action for the current state."""
+        """The privileged expert's action for the current state ((7,) on the Panda)."""
         raise NotImplementedError
 
     # --- visible state (the opt-in ``state`` observation) -----------------------------------

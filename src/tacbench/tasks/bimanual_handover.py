@@ -17,8 +17,9 @@ LEFT, RIGHT = 0, 1
 
 @register_task
 class BimanualHandover(Task):
-    """The left arm picks the bar up from the table and hands it to the right arm, which must
-    feel its grasp before the left lets go, and carries it to its side.
+    """The left arm picks the bar up from the table and hands it to the right arm, whose grasp
+    must be confirmed (both of its pads on the bar, the grip settled) before the left lets go,
+    and carries it to its side.
 
     **Platform**: ALOHA (``platform = "aloha"``, :mod:`tacbench.sim.aloha`): a (14,) joint-space
     action, four tactile pads. Not one of the paper's 14 tasks; it proves the platform.
@@ -41,7 +42,7 @@ class BimanualHandover(Task):
     * lift h = clip(dz / 0.15 m, 0, 1), dz the bar's rise above its resting height, paid while
       a hand holds it (both pads of one gripper on it);
     * right reach 0.5 (1 - tanh(10 d_R)), d_R [m] from the right TCP to the right grasp point,
-      paid once the bar is 50 mm up (h >= 1/3);
+      paid once the bar is 50 mm up (h >= 1/3) or the right hand alone holds it;
     * right grasp 0.5 while both right pads touch the bar, and release 0.5 while in addition no
       left pad does;
     * carry 0.5 (1 - tanh(10 d_G)) while the right hand alone holds it, d_G [m] from the bar's
@@ -55,13 +56,17 @@ class BimanualHandover(Task):
     bar's true pose; the left hand (yaw matched to the bar) grasps the bar 45 mm from its centre
     on its own side and lifts it to the handover point (0.45, 0, 0.18) m, turned to lie along
     world y; the right hand comes down on the bar 45 mm on the other side and closes; the left
-    opens only once both right pads touch the bar and the right grip has settled (the touch
-    confirmation), then goes back up, and the right carries the bar to its side. Both arms move
+    opens only after three control steps (not necessarily consecutive; once settled the grip
+    stays so) at which both right pads touch the bar and the right grip has settled, then goes
+    back up, and the right carries the bar to its side. Being privileged, the expert reads
+    that confirmation from MuJoCo's contacts of the pads; they are what the receiving pads'
+    sensors register (``tests/tasks/test_bimanual_handover.py`` checks both pads read force
+    before the release), and a learned policy has to read it from touch. Both arms move
     by damped-least-squares steps through their joints
     (:meth:`~tacbench.sim.aloha.AlohaWorld.joint_step_towards`).
 
-    **Touch phase**: the squeeze before the release: only the receiving pads' contact says the
-    bar is held (the camera sees both hands on it either way).
+    **Touch phase**: the squeeze before the release: the receiving pads' contact says the bar
+    is held (the camera sees both hands on it either way).
 
     **State** (``obs_state``): ``bar_pos`` (3), the bar's centre, and ``bar_yaw`` (2), (cos, sin)
     of twice its yaw (the bar looks the same after a half turn).

@@ -212,7 +212,6 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
         cfg = dataclasses.replace(cfg, model_cfg=model_config(cfg.model))
     from tacbench.data.dataset import default_collate, episode_split
     from tacbench.data.store import EpisodeStore
-
     from tacbench.tasks import require_platform
 
     store = EpisodeStore.open(cfg.data)
