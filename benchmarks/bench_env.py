@@ -4,11 +4,14 @@
    same model, from the same state.
 2. Workspace-camera frames/s: our ``CameraRenderer`` (inside ``env.render``) vs a bare
    ``mujoco.Renderer`` of the same size on the same model and data.
+3. The platforms (``--platforms``): env.step with FlexiTac and the zero action, no camera, and
+   the camera's frames/s, of the Panda (``stack_cube``) against ALOHA (``bimanual_handover``:
+   two arms, four pads).
 
 Each measurement alternates the two sides in rounds and reports the median per-round ratio, so
 load changes on a shared machine hit both sides alike.
 
-    MUJOCO_GL=egl python benchmarks/bench_env.py [--rounds 7]
+    MUJOCO_GL=egl python benchmarks/bench_env.py [--rounds 7] [--platforms]
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--platforms", action="store_true", help="also compare the Panda and ALOHA")
     args = parser.parse_args()
 
     env = tacbench.make("stack_cube", observe_rgb=False)
@@ -44,7 +48,7 @@ def main() -> None:
     m, d = env.world.model, env.world.data
     substeps = env.world.cfg.substeps
     start = env.get_state()
-    zero = np.zeros(7)
+    zero = np.zeros(env.action_space.shape)
     bare_data = mujoco.MjData(m)
 
     def bare_step():
@@ -91,6 +95,34 @@ def main() -> None:
           f"bare mujoco.Renderer {np.median(f_bare):.0f} fps; ratio ours/bare = {np.median(ratios):.3f}")
     bare.close()
     env.close()
+    if args.platforms:
+        platforms(args)
+
+
+def platforms(args) -> None:
+    envs = {t: tacbench.make(t, sensor="flexitac", observe_rgb=False) for t in ("stack_cube", "bimanual_handover")}
+    starts = {}
+    for t, e in envs.items():
+        e.reset(seed=0)
+        starts[t] = e.get_state()
+        e.render()
+    steps = {t: [] for t in envs}
+    fps = {t: [] for t in envs}
+    for _ in range(args.rounds):
+        for t, e in envs.items():
+            e.set_state(starts[t])
+            zero = np.zeros(e.action_space.shape)
+            steps[t].append(_time(lambda e=e, z=zero: e.step(z), args.steps))
+            fps[t].append(1 / _time(e.render, args.frames))
+    (p, a) = envs
+    ratio = np.median(np.array(steps[a]) / np.array(steps[p]))
+    print(f"env.step, FlexiTac, no camera: Panda ({p}) {np.median(steps[p]) * 1e3:.3f} ms, ALOHA ({a}) "
+          f"{np.median(steps[a]) * 1e3:.3f} ms, ALOHA/Panda = {ratio:.2f}")
+    ratio = np.median(np.array(fps[p]) / np.array(fps[a]))
+    print(f"camera frames/s: Panda {np.median(fps[p]):.0f}, ALOHA {np.median(fps[a]):.0f}, "
+          f"ALOHA frame time / Panda's = {ratio:.2f}")
+    for e in envs.values():
+        e.close()
 
 
 if __name__ == "__main__":
