@@ -35,7 +35,7 @@ def main() -> None:
             for ep in range(args.episodes):
                 env.reset(seed=ep)
                 for _ in range(env.unwrapped.max_episode_steps):
-                    _, _, term, trunc, info = env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+                    _, _, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
                     worst = max(worst, max(info["pad_penetration_mm"]))
                     over += info["gel_overpress"]
                     steps += 1
