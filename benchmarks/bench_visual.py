@@ -1,6 +1,7 @@
-"""Camera cost of the Panda's mesh visuals against the primitive (capsule) robot, side by side.
+"""Camera cost of the mesh visuals against the primitive (capsule) robot, side by side.
 
-Builds stack_cube (sensor none) once per robot visual: ``primitive``, ``mesh`` with the shipped
+Builds stack_cube (sensor none; ``--task bimanual_handover`` for ALOHA's ViperX meshes) once per
+robot visual: ``primitive``, ``mesh`` with the shipped
 simplification (:data:`tacbench.sim.visual.CLUSTER_CELL`), and ``mesh`` with each extra
 vertex-clustering cell in ``--cells`` (0 = the full meshes). All renderers live in one process
 and draw the same posture (the same reset seed); each round times ``--frames`` workspace-camera
@@ -8,7 +9,7 @@ frames (``env.render()``, 224x224 by default) of every variant in turn, and the 
 median over rounds of the per-frame time and of its ratio to the primitive robot in the same
 round, so load on a shared machine hits all variants alike. Also the model build time.
 
-    OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/bench_visual.py [--rounds 7] [--cells 0 0.006]
+    OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/bench_visual.py [--rounds 7] [--cells 0 0.006] [--task T]
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ import tacbench  # noqa: E402
 from tacbench.sim import visual  # noqa: E402
 
 
-def _build(robot_visual: str, cell: float | None, size: tuple[int, int]):
+def _build(robot_visual: str, cell: float | None, size: tuple[int, int], task: str = "stack_cube"):
     saved = visual.CLUSTER_CELL
     visual.CLUSTER_CELL = cell if robot_visual == "mesh" else saved
     try:
         t = time.perf_counter()
-        env = tacbench.make("stack_cube", sensor="none", robot_visual=robot_visual, camera_size=size)
+        env = tacbench.make(task, sensor="none", robot_visual=robot_visual, camera_size=size)
         build = time.perf_counter() - t
     finally:
         visual.CLUSTER_CELL = saved
@@ -46,6 +47,7 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=224, help="square camera image side [px]")
     parser.add_argument("--cells", type=float, nargs="*", default=[],
                         help="extra vertex-clustering cells [m] to time (0: the full meshes)")
+    parser.add_argument("--task", default="stack_cube", help="the scene (its platform's robot)")
     args = parser.parse_args()
 
     variants = [("primitive", None), ("mesh", visual.CLUSTER_CELL)]
@@ -53,7 +55,7 @@ def main() -> None:
     size = (args.size, args.size)
     envs, builds, tris = [], [], []
     for vis, cell in variants:
-        env, build = _build(vis, cell, size)
+        env, build = _build(vis, cell, size, args.task)
         envs.append(env)
         builds.append(build)
         m = env.unwrapped.world.model

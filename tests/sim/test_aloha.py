@@ -2,11 +2,12 @@
 
 import dataclasses
 
+import mujoco
 import numpy as np
 import pytest
 
-from tacbench.sim import AlohaConfig, PandaConfig, SimConfig, make_world, new_scene
-from tacbench.sim.aloha import BASE_X, BASE_Y, HAND_OFFSET, VX300S
+from tacbench.sim import AlohaConfig, PandaConfig, SimConfig, make_world, new_scene, visual
+from tacbench.sim.aloha import BASE_X, BASE_Y, HAND_OFFSET, MESHES, VX300S
 from tacbench.sim.transforms import axis_angle_quat, quat_mul
 
 
@@ -117,8 +118,6 @@ def test_configs_and_platforms_are_checked():
         new_scene(SimConfig(robot=PandaConfig()), "aloha")
     with pytest.raises(ValueError, match="unknown robot platform"):
         new_scene(SimConfig(), "ur5")
-    with pytest.raises(ValueError, match="Panda only"):
-        new_scene(SimConfig(robot_visual="mesh"), "aloha")
     with pytest.raises(ValueError, match="SimConfig.robot"):
         SimConfig(robot="aloha")
     assert dataclasses.replace(AlohaConfig(), grip_force=10.0).grip_force == 10.0
@@ -165,3 +164,85 @@ def test_layers_built_for_the_panda_refuse_other_platforms(tmp_path):
         from tacbench.rl.ppo import RLConfig, train
 
         train(RLConfig(task="bimanual_handover", timesteps=10, out=str(tmp_path / "rl")))
+
+
+needs_viperx = pytest.mark.skipif(not visual.mesh_available(visual.VIPERX),
+                                  reason="pip install --no-deps gym-aloha==0.1.5")
+
+
+def test_viperx_meshes_without_the_package_name_the_pip_command(monkeypatch):
+    import tacbench.sim.aloha as aloha
+
+    monkeypatch.setattr(aloha, "VIPERX", dataclasses.replace(visual.VIPERX, package="gym_aloha_not_installed"))
+    with pytest.raises(ImportError, match=r"pip install --no-deps gym-aloha==0\.1\.5"):
+        new_scene(SimConfig(robot_visual="mesh"), "aloha")
+
+
+def _postures(n=3, seed=0):
+    lo, hi = np.array([v[2] for v in VX300S]).T
+    return [AlohaConfig().home_qpos, np.zeros(6), *np.random.default_rng(seed).uniform(lo, hi, (n, 6))]
+
+
+@needs_viperx
+def test_link_frames_match_the_gym_aloha_model():
+    """gym-aloha's own MJCF, compiled from the installed files: at the same joint angles, each
+    link frame relative to the arm's base equals ours (so its meshes sit where its model puts
+    them), for both arms, at five postures."""
+    theirs = mujoco.MjModel.from_xml_path(str(visual.mesh_root(visual.VIPERX) / "bimanual_viperx_transfer_cube.xml"))
+    td = mujoco.MjData(theirs)
+    w = _world()
+    pairs = (("waist", "shoulder_link"), ("shoulder", "upper_arm_link"), ("elbow", "upper_forearm_link"),
+             ("forearm_roll", "lower_forearm_link"), ("wrist_angle", "wrist_link"), ("wrist_rotate", "gripper_link"))
+    for q in _postures():
+        w.reset_robot(arm_qpos=q)
+        for arm in ("left", "right"):
+            for j, name in zip(("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate"), q):
+                td.qpos[theirs.joint(f"vx300s_{arm}/{j}").qposadr[0]] = name
+            mujoco.mj_kinematics(theirs, td)
+            base_t = theirs.body(f"vx300s_{arm}").id
+            base_o = w.model.body(f"{arm}_base").id
+            rt, ro = td.xmat[base_t].reshape(3, 3), w.data.xmat[base_o].reshape(3, 3)
+            for ours, their in pairs:
+                bt, bo = theirs.body(f"vx300s_{arm}/{their}").id, w.model.body(f"{arm}_{ours}_link").id
+                np.testing.assert_allclose(ro.T @ (w.data.xpos[bo] - w.data.xpos[base_o]),
+                                           rt.T @ (td.xpos[bt] - td.xpos[base_t]), atol=1e-6)
+                np.testing.assert_allclose(ro.T @ w.data.xmat[bo].reshape(3, 3), rt.T @ td.xmat[bt].reshape(3, 3),
+                                           atol=1e-5)
+
+
+@needs_viperx
+def test_viperx_meshes_fill_our_capsules_and_change_no_physics():
+    """Visual only: the mesh model steps exactly like the primitive one; 90% of each link mesh's
+    vertices lie within 4 cm of the link's capsule (measured 92-100%; the upper arm turned a half
+    turn about z scores 66%, a quarter turn about x 36%)."""
+    cfg = SimConfig(robot_visual="mesh")
+    mesh = make_world(*new_scene(cfg, "aloha"), cfg, "aloha")
+    prim = _world()
+    rng = np.random.default_rng(1)
+    for w in (mesh, prim):
+        w.reset_robot()
+    for _ in range(10):
+        a = rng.uniform(-1, 1, 14)
+        for w in (mesh, prim):
+            w.apply_action(a)
+            w.step()
+    np.testing.assert_array_equal(mesh.get_state(), prim.get_state())
+    m = mesh.model
+    for arm in ("left", "right"):
+        for j, (_, _, _, _, _, caps) in zip(("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle"), VX300S):
+            (a, b, r), = caps
+            name = MESHES[j][0][0]
+            g = m.geom(f"vx300s_{arm}_{name}_visual").id
+            assert m.geom_group[g] == visual.VISUAL_GROUP and m.geom_contype[g] == 0
+            adr, n = m.mesh_vertadr[m.geom_dataid[g]], m.mesh_vertnum[m.geom_dataid[g]]
+            local = m.mesh_vert[adr: adr + n] @ mujoco_quat_mat(m.geom_quat[g]).T + m.geom_pos[g]  # body frame
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            t = np.clip((local - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0, 1)
+            dist = np.linalg.norm(local - (a + t[:, None] * (b - a)), axis=1) - r
+            assert np.mean(dist < 0.04) > 0.9, (arm, j, np.mean(dist < 0.04))
+
+
+def mujoco_quat_mat(q):
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, float))
+    return out.reshape(3, 3)

@@ -75,7 +75,10 @@ def test_robot_visual_option_and_default():
 
 
 def test_mesh_without_the_package_names_the_pip_command(monkeypatch):
-    monkeypatch.setattr(visual, "PACKAGE", "gymnasium_robotics_not_installed")
+    import dataclasses
+
+    missing = dataclasses.replace(visual.FRANKA, package="gymnasium_robotics_not_installed")
+    monkeypatch.setattr(visual, "FRANKA", missing)
     assert not visual.mesh_available()
     cfg = make_config(robot_visual="mesh")  # a config is fine: it fails at build
     with pytest.raises(ImportError, match=r"pip install 'tacbench\[visual\]'.*gymnasium-robotics==1\.4\.2"):

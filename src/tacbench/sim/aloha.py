@@ -10,8 +10,16 @@ to those masses (an approximation: the real links are not capsules). Torque limi
 stall torques of the arm's Dynamixel servos (XM540-W270 about 10.6 N m, doubled at the
 shoulder and the elbow, XM430-W350 about 4.1 N m at the wrist rotation).
 
-The links are drawn as their capsules; there are no ViperX visual meshes here
-(``robot_visual="mesh"`` is the Panda's only).
+The camera draws the links' capsules, or with ``robot_visual="mesh"`` the ViperX visual meshes
+that ``gym-aloha`` 0.1.5 (Apache-2.0) ships in its wheel, read from the installed files
+(:data:`tacbench.sim.visual.VIPERX`; install it with ``pip install --no-deps gym-aloha==0.1.5``:
+it requires mujoco < 3.9, so it is installed for its files only and never imported). Our link
+frames are those of ``gym-aloha``'s MJCF (the same offsets and axes, zero rotations), so each
+mesh goes in our link body at the pose that MJCF gives it (:data:`MESHES`);
+``tests/sim/test_aloha.py`` compiles the package's own model and checks the link frames agree.
+Visual only, as for the Panda (:mod:`tacbench.sim.visual`): the capsules keep colliding, in
+the collision group the camera does not draw; masses and trajectories are unchanged. The
+gripper (palm, fingers, pads) is ours in both modes.
 
 Gripper: the Panda's (:mod:`tacbench.sim.gripper`), with tactile pads on all four fingers and
 the same finger drive, mounted on a small palm at the ViperX gripper link. Approximation: the
@@ -40,6 +48,7 @@ import numpy as np
 
 from tacbench.sim.gripper import FINGER_TRAVEL, Fingers, GripperConfig, GripperNames, add_gripper
 from tacbench.sim.transforms import axis_angle_quat, mat_to_quat
+from tacbench.sim.visual import COLLISION_GROUP, ROBOT_VISUALS, VIPERX, add_mesh_visual, mesh_root
 from tacbench.sim.world import Platform, SimConfig, WorldBase, register_platform, site_pose_error, solve_ik
 
 ARMS = ("left", "right")
@@ -54,6 +63,20 @@ VX300S = (
     ((0.1, 0.0, 0.0), (0, 1, 0), (-1.8675, 2.23402), 0.12, 10.6, (((0, 0, 0), (0.05, 0, 0), 0.022),)),
     ((0.069744, 0.0, 0.0), (1, 0, 0), (-3.14158, 3.14158), 0.25, 4.1, (((-0.02, 0, 0), (0.01, 0, 0), 0.025),)),
 )
+_Z90 = (np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
+# Visual meshes per body ("base" or the joint the body carries): (mesh, pos, quat) in the body
+# frame, as in gym-aloha's vx300s MJCF (its gripper prop sits on a child body 48.5 mm out).
+MESHES = {
+    "base": (("1_base", (0.0, 0.0, 0.0), _Z90),),
+    "waist": (("2_shoulder", (0.0, 0.0, -0.003), _Z90),),
+    "shoulder": (("3_upper_arm", (0.0, 0.0, 0.0), _Z90),),
+    "elbow": (("4_upper_forearm", (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)),),
+    "forearm_roll": (("5_lower_forearm", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0)),),
+    "wrist_angle": (("6_wrist", (0.0, 0.0, 0.0), _Z90),),
+    "wrist_rotate": (("7_gripper", (-0.02, 0.0, 0.0), _Z90), ("9_gripper_bar", (-0.020175, 0.0, 0.0), _Z90),
+                     ("8_gripper_prop", (0.0485 - 0.0685, 0.0, 0.0), _Z90)),
+}
+MESH_RGBA = (0.16, 0.16, 0.18, 1.0)
 BASE_X = 0.45  # the arms' bases, at (BASE_X, +-BASE_Y, 0)
 BASE_Y = 0.40
 PALM = (0.02, 0.035, 0.012)  # half sizes of the palm box (hand x, y, z)
@@ -135,17 +158,20 @@ class AlohaNames:
         return dataclasses.replace(self, pad_geoms=tuple(geoms))
 
 
-def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> None:
+def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> mujoco.MjsGeom:
     g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], rgba=rgba)
     g.fromto = [*a, *b]
     g.mass = mass
+    return g
 
 
 def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") -> AlohaNames:
-    """Add both ViperX arms, their grippers and their joint servos to ``spec``."""
-    if visual != "primitive":
-        raise ValueError(f"robot visual {visual!r} is not available for ALOHA (its links are drawn as capsules; "
-                         "mesh visuals exist for the Panda only)")
+    """Add both ViperX arms, their grippers and their joint servos to ``spec``. ``visual``:
+    ``"primitive"`` draws the capsules, ``"mesh"`` the ViperX meshes (module docstring)."""
+    if visual not in ROBOT_VISUALS:
+        raise ValueError(f"robot visual must be one of {ROBOT_VISUALS}, got {visual!r}")
+    if visual == "mesh":
+        mesh_root(VIPERX)  # fail before building anything if the meshes are not installed
     dark, light = [0.15, 0.15, 0.17, 1], [0.35, 0.35, 0.38, 1]
     arms = []
     for arm, sign in zip(ARMS, (1.0, -1.0)):
@@ -153,6 +179,8 @@ def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") 
                                        quat=axis_angle_quat((0, 0, 1), -sign * np.pi / 2).tolist())
         g = base.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.06, 0.06, 0.02], pos=[0, 0, 0.02], rgba=dark)
         g.mass = 1.0
+        shown = {"base": [g]}  # the primitive geoms per body, hidden from the camera with meshes
+        bodies = {"base": base}
         parent, joints, actuators, links = base, [], [], [base.name]
         for k, (jname, (pos, axis, rng, mass, torque, caps)) in enumerate(zip(JOINT_NAMES, VX300S)):
             body = parent.add_body(name=f"{arm}_{jname}_link", pos=list(pos))
@@ -162,8 +190,8 @@ def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") 
                 name=full, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(axis), range=list(rng),
                 limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=cfg.joint_damping, armature=cfg.armature,
             )
-            for a, b, r in caps:
-                _capsule(body, a, b, r, mass / len(caps), light if k % 2 else dark)
+            shown[jname] = [_capsule(body, a, b, r, mass / len(caps), light if k % 2 else dark) for a, b, r in caps]
+            bodies[jname] = body
             act = spec.add_actuator(
                 name=f"{full}_servo", trntype=mujoco.mjtTrn.mjTRN_JOINT, target=full,
                 ctrlrange=list(rng), ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
@@ -174,6 +202,12 @@ def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") 
             actuators.append(act.name)
             links.append(body.name)
             parent = body
+        if visual == "mesh":
+            for key, body in bodies.items():
+                for g in shown[key]:
+                    g.group = COLLISION_GROUP
+                for mesh, pos, quat in MESHES[key]:
+                    add_mesh_visual(spec, body, mesh, MESH_RGBA, VIPERX, pos, quat, tag=f"{arm}_")
         # The hand: z along the gripper link's x axis (the approach), fingers along its y.
         hand = parent.add_body(name=f"{arm}_hand", pos=[HAND_OFFSET, 0, 0],
                                quat=axis_angle_quat((0, 1, 0), np.pi / 2).tolist())

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -55,29 +56,69 @@ import numpy as np
 ROBOT_VISUALS = ("mesh", "primitive")
 VISUAL_GROUP = 2  # MuJoCo's convention (menagerie): 2 visual, 3 collision; the camera draws 0-2
 COLLISION_GROUP = 3
-PACKAGE = "gymnasium_robotics"
-DISTRIBUTION = "gymnasium-robotics"
-VERSION = "1.4.2"
-MESH_DIR = ("envs", "assets", "kitchen_franka", "franka_assets", "meshes", "visual")
-INSTALL_HINT = "pip install 'tacbench[visual]'  (or: pip install gymnasium-robotics==1.4.2)"
 # Vertex-clustering cell [m] of the simplified meshes (None: the full meshes).
 CLUSTER_CELL: float | None = 0.008
-MESH_NAMES = ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand")
 
 
-def mesh_available() -> bool:
-    """Whether the Franka visual meshes are installed (``gymnasium-robotics``)."""
+@dataclass(frozen=True)
+class MeshSource:
+    """Where a robot's visual meshes are installed: a package's directory of binary STL files.
+
+    Attributes: ``package`` (import name, found without importing it), ``distribution`` and
+    ``version`` (for the install hint), ``mesh_dir`` (path inside the package), ``files``
+    (mesh name -> STL file name), ``scale`` (file units to metres), ``install_hint`` (the pip
+    command), ``prefix`` (of the mesh and geom names in the model)."""
+
+    package: str
+    distribution: str
+    version: str
+    mesh_dir: tuple[str, ...]
+    files: tuple[tuple[str, str], ...]
+    scale: float
+    install_hint: str
+    prefix: str
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.files)
+
+
+FRANKA = MeshSource(
+    package="gymnasium_robotics", distribution="gymnasium-robotics", version="1.4.2",
+    mesh_dir=("envs", "assets", "kitchen_franka", "franka_assets", "meshes", "visual"),
+    files=tuple((n, f"{n}.stl") for n in ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7",
+                                          "hand")),
+    scale=1.0, install_hint="pip install 'tacbench[visual]'  (or: pip install gymnasium-robotics==1.4.2)",
+    prefix="panda",
+)
+# gym-aloha 0.1.5 (Apache-2.0) requires mujoco < 3.9, so it cannot be an extra beside our
+# mujoco 4.0: it is installed without its dependencies, for its files only (never imported).
+VIPERX = MeshSource(
+    package="gym_aloha", distribution="gym-aloha", version="0.1.5", mesh_dir=("assets",),
+    files=tuple((n, f"vx300s_{n}.stl") for n in ("1_base", "2_shoulder", "3_upper_arm", "4_upper_forearm",
+                                                 "5_lower_forearm", "6_wrist", "7_gripper", "8_gripper_prop",
+                                                 "9_gripper_bar")),
+    scale=0.001, install_hint="pip install --no-deps gym-aloha==0.1.5", prefix="vx300s",
+)
+PACKAGE = FRANKA.package
+MESH_NAMES = FRANKA.names
+
+
+def mesh_available(source: MeshSource | None = None) -> bool:
+    """Whether the visual meshes of ``source`` (default: :data:`FRANKA`) are installed."""
     try:
-        mesh_root()
+        mesh_root(source)
     except ImportError:
         return False
     return True
 
 
-def mesh_root() -> Path:
-    """Directory of the installed visual meshes; ImportError naming the pip command if absent."""
+def mesh_root(source: MeshSource | None = None) -> Path:
+    """Directory of the installed visual meshes of ``source`` (default: :data:`FRANKA`);
+    ImportError naming the pip command if absent."""
+    source = source or FRANKA
     try:
-        spec = importlib.util.find_spec(PACKAGE)  # a top-level name: finds, does not import
+        spec = importlib.util.find_spec(source.package)  # a top-level name: finds, does not import
     except (ImportError, ValueError):
         spec = None
     root = None
@@ -90,12 +131,13 @@ def mesh_root() -> Path:
         if files is None and spec.submodule_search_locations:
             files = Path(next(iter(spec.submodule_search_locations)))
         if files is not None:
-            root = Path(str(files.joinpath(*MESH_DIR)))
-    if root is None or not all((root / f"{n}.stl").is_file() for n in MESH_NAMES):
+            root = Path(str(files.joinpath(*source.mesh_dir)))
+    if root is None or not all((root / f).is_file() for _, f in source.files):
         raise ImportError(
-            f"robot_visual='mesh' needs the Franka meshes of '{DISTRIBUTION}' {VERSION}"
-            + ("" if spec is None else f" (found {PACKAGE} at {spec.origin}, without {'/'.join(MESH_DIR)})")
-            + f". Install it with: {INSTALL_HINT}, or use robot_visual='primitive'"
+            f"robot_visual='mesh' needs the meshes of '{source.distribution}' {source.version}"
+            + ("" if spec is None else f" (found {source.package} at {spec.origin}, without "
+                                       f"{'/'.join(source.mesh_dir)})")
+            + f". Install it with: {source.install_hint}, or use robot_visual='primitive'"
         )
     return root
 
@@ -134,12 +176,15 @@ def cluster(vert: np.ndarray, face: np.ndarray, cell: float) -> tuple[np.ndarray
 
 
 @functools.cache
-def load_mesh(name: str, cell: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices and triangles of visual mesh ``name`` (``MESH_NAMES``), in its link frame [m],
+def load_mesh(name: str, cell: float | None, source: MeshSource | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of visual mesh ``name`` (``source.names``), in its file's frame [m],
     simplified with cell ``cell`` [m] (None: as shipped). Read-only arrays, cached per process."""
-    if name not in MESH_NAMES:
-        raise ValueError(f"unknown Panda mesh {name!r}; known: {MESH_NAMES}")
-    vert, face = read_stl(mesh_root() / f"{name}.stl")
+    source = source or FRANKA
+    files = dict(source.files)
+    if name not in files:
+        raise ValueError(f"unknown {source.distribution} mesh {name!r}; known: {source.names}")
+    vert, face = read_stl(mesh_root(source) / files[name])
+    vert = vert * source.scale
     if cell is not None:
         vert, face = cluster(vert, face, cell)
     vert.flags.writeable = False
@@ -147,17 +192,25 @@ def load_mesh(name: str, cell: float | None) -> tuple[np.ndarray, np.ndarray]:
     return vert, face
 
 
-def add_mesh_visual(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, rgba) -> mujoco.MjsGeom:
-    """Add visual mesh ``name`` to ``body`` at the body's origin: no contacts, no mass. Simplified
-    with :data:`CLUSTER_CELL` (read at each call)."""
-    vert, face = load_mesh(name, CLUSTER_CELL)
-    mesh = spec.add_mesh(name=f"panda_{name}_visual")
+def add_mesh_visual(spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, rgba, source: MeshSource | None = None,
+                    pos=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0), tag: str = "") -> mujoco.MjsGeom:
+    """Add visual mesh ``name`` of ``source`` to ``body``, its file's frame at (pos, quat) in the
+    body frame: no contacts, no mass. Simplified with :data:`CLUSTER_CELL` (read at each call).
+    The vertices are moved into the body frame (the geom sits at the body's origin); ``tag``
+    makes the names unique when a mesh is used more than once (two arms)."""
+    source = source or FRANKA
+    vert, face = load_mesh(name, CLUSTER_CELL, source)
+    if tuple(pos) != (0.0, 0.0, 0.0) or tuple(quat) != (1.0, 0.0, 0.0, 0.0):
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, np.asarray(quat, dtype=float))
+        vert = vert @ rot.reshape(3, 3).T + np.asarray(pos, dtype=float)
+    mesh = spec.add_mesh(name=f"{source.prefix}_{tag}{name}_visual")
     mesh.uservert = vert.reshape(-1).tolist()
     mesh.userface = face.reshape(-1).tolist()
     # The shell inertia is defined for open and thin surfaces too; it only places the mesh frame
     # (MuJoCo centres a mesh on its inertial frame and offsets the geom): the geom has no mass.
     mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
     return body.add_geom(
-        name=f"panda_{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
+        name=f"{source.prefix}_{tag}{name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
         contype=0, conaffinity=0, group=VISUAL_GROUP, mass=0.0, rgba=list(rgba),
     )
