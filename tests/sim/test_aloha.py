@@ -246,3 +246,26 @@ def mujoco_quat_mat(q):
     out = np.zeros(9)
     mujoco.mju_quat2Mat(out, np.asarray(q, float))
     return out.reshape(3, 3)
+
+
+def test_policy_and_world_model_training_refuse_an_aloha_dataset(tmp_path):
+    pytest.importorskip("torch")
+    pytest.importorskip("zarr")
+    from tacbench.data.collect import CollectConfig
+    from tacbench.data.collect import run as collect
+    from tacbench.policies.recipe import TrainConfig
+    from tacbench.policies.train import run as train
+    from tacbench.tasks import require_platform
+    from tacbench.worldmodels.train import WMTrainConfig
+    from tacbench.worldmodels.train import run as wm_train
+
+    require_platform("not_a_task", "panda", "x", registered_only=True)  # e.g. a synthetic store
+    with pytest.raises(ValueError, match="unknown task"):
+        require_platform("not_a_task", "panda", "x")
+    data = tmp_path / "data"
+    collect(CollectConfig(task="bimanual_handover", episodes=1, out=str(data), workers=1, progress=False,
+                          env_options=(("camera_size", (32, 32)),)))
+    with pytest.raises(ValueError, match="policy training supports the 'panda' platform"):
+        train(TrainConfig(policy="transformer", preset="smoke", data=str(data), out=str(tmp_path / "p"), steps=1))
+    with pytest.raises(ValueError, match="world-model training supports the 'panda' platform"):
+        wm_train(WMTrainConfig(model="vt_concat", preset="smoke", data=str(data), out=str(tmp_path / "w"), steps=1))

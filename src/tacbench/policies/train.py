@@ -56,7 +56,7 @@ def _dataset(cfg: TrainConfig):
 
     store = EpisodeStore.open(cfg.data)
     # The runner decodes the Panda's one gripper command (RunnerConfig.gripper_dim).
-    require_platform(store.task, "panda", "policy training")
+    require_platform(store.task, "panda", "policy training", registered_only=True)
     resize = training_resize(store, cfg.camera_size, cfg.tactile_size)
     return WindowDataset(DatasetConfig(path=cfg.data, obs_horizon=cfg.obs_horizon, action_horizon=cfg.action_horizon,
                                        resize=resize, episodes=cfg.episodes, normalize=True))

@@ -60,9 +60,14 @@ def get_task(name: str) -> type[Task]:
         raise ValueError(f"unknown task {name!r}; valid tasks: {', '.join(sorted(_TASKS))}") from None
 
 
-def require_platform(task: str, platform: str, what: str) -> None:
+def require_platform(task: str, platform: str, what: str, registered_only: bool = False) -> None:
     """Raise ValueError unless ``task`` runs on ``platform``: for the layers built for one
-    robot's action and observation layout (``what`` names the feature)."""
+    robot's action and observation layout (``what`` names the feature). ``registered_only``:
+    a name that is not a registered task passes (a dataset written by other code, e.g. a
+    synthetic one in tests, names no platform); otherwise it raises as :func:`get_task`."""
+    _discover()
+    if registered_only and task not in _TASKS:
+        return
     actual = get_task(task).platform
     if actual != platform:
         raise ValueError(f"{what} supports the {platform!r} platform's tasks only; task {task!r} runs on "

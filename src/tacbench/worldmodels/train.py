@@ -215,7 +215,7 @@ def run(cfg: WMTrainConfig) -> dict[str, Any]:
     from tacbench.tasks import require_platform
 
     store = EpisodeStore.open(cfg.data)
-    require_platform(store.task, "panda", "world-model training")  # two pads (models.TACTILE_KEYS)
+    require_platform(store.task, "panda", "world-model training", registered_only=True)  # two pads (TACTILE_KEYS)
     n_eps = len(store.episodes(success_only=True))
     train_eps, val_eps = episode_split(n_eps, cfg.val_fraction, cfg.seed)
     ds = dataset(cfg, train_eps)
