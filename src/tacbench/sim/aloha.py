@@ -47,6 +47,7 @@ import mujoco
 import numpy as np
 
 from tacbench.sim.gripper import FINGER_TRAVEL, Fingers, GripperConfig, GripperNames, add_gripper
+from tacbench.sim.panda import capsule
 from tacbench.sim.transforms import axis_angle_quat, mat_to_quat
 from tacbench.sim.visual import COLLISION_GROUP, ROBOT_VISUALS, VIPERX, add_mesh_visual, mesh_root
 from tacbench.sim.world import Platform, SimConfig, WorldBase, register_platform, site_pose_error, solve_ik
@@ -158,13 +159,6 @@ class AlohaNames:
         return dataclasses.replace(self, pad_geoms=tuple(geoms))
 
 
-def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> mujoco.MjsGeom:
-    g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], rgba=rgba)
-    g.fromto = [*a, *b]
-    g.mass = mass
-    return g
-
-
 def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") -> AlohaNames:
     """Add both ViperX arms, their grippers and their joint servos to ``spec``. ``visual``:
     ``"primitive"`` draws the capsules, ``"mesh"`` the ViperX meshes (module docstring)."""
@@ -190,7 +184,7 @@ def add_aloha(spec: mujoco.MjSpec, cfg: AlohaConfig, visual: str = "primitive") 
                 name=full, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(axis), range=list(rng),
                 limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=cfg.joint_damping, armature=cfg.armature,
             )
-            shown[jname] = [_capsule(body, a, b, r, mass / len(caps), light if k % 2 else dark) for a, b, r in caps]
+            shown[jname] = [capsule(body, a, b, r, mass / len(caps), light if k % 2 else dark) for a, b, r in caps]
             bodies[jname] = body
             act = spec.add_actuator(
                 name=f"{full}_servo", trntype=mujoco.mjtTrn.mjTRN_JOINT, target=full,

@@ -119,7 +119,8 @@ class RobotNames:
         return dataclasses.replace(self, pad_geoms=tuple(geoms))
 
 
-def _capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> mujoco.MjsGeom:
+def capsule(body: mujoco.MjsBody, a, b, r: float, mass: float, rgba) -> mujoco.MjsGeom:
+    """A capsule geom from point ``a`` to ``b`` (body frame) of radius ``r`` and ``mass``."""
     g = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], rgba=rgba)
     g.fromto = [*a, *b]
     g.mass = mass
@@ -141,7 +142,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
     white, dark = [0.93, 0.93, 0.95, 1], [0.2, 0.2, 0.22, 1]
     shown = []  # the arm's and palm's primitive geoms, drawn only in primitive mode
     base = spec.worldbody.add_body(name="panda_link0", pos=list(base_pos))
-    shown.append(_capsule(base, (0, 0, 0.0), (0, 0, 0.13), 0.07, 2.8, white))
+    shown.append(capsule(base, (0, 0, 0.0), (0, 0, 0.13), 0.07, 2.8, white))
     shown.append(base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.1, 0.01, 0], pos=[0, 0, 0.01], rgba=dark))
 
     parent = base
@@ -164,7 +165,7 @@ def add_panda(spec: mujoco.MjSpec, cfg: PandaConfig, base_pos=(0.0, 0.0, 0.0), v
         )
         caps = LINK_CAPSULES[i]
         for j, (ca, cb, r) in enumerate(caps):
-            shown.append(_capsule(body, ca, cb, r, LINK_MASSES[i] / len(caps), dark if (i == 6 and j == 0) else white))
+            shown.append(capsule(body, ca, cb, r, LINK_MASSES[i] / len(caps), dark if (i == 6 and j == 0) else white))
         joints.append(name)
         links.append(body.name)
         link_specs.append(body)
