@@ -50,7 +50,7 @@ from tacbench.sim.gripper import FINGER_TRAVEL, Fingers, GripperConfig, GripperN
 from tacbench.sim.panda import capsule
 from tacbench.sim.transforms import axis_angle_quat, mat_to_quat
 from tacbench.sim.visual import COLLISION_GROUP, ROBOT_VISUALS, VIPERX, add_mesh_visual, mesh_root
-from tacbench.sim.world import Platform, SimConfig, WorldBase, register_platform, site_pose_error, solve_ik
+from tacbench.sim.world import Platform, SimConfig, WorldBase, register_platform, site_pose_error
 
 ARMS = ("left", "right")
 JOINT_NAMES = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
@@ -249,9 +249,19 @@ class AlohaWorld(WorldBase):
     def __init__(self, spec: mujoco.MjSpec, names: AlohaNames, cfg: SimConfig):
         cfg = cfg.for_platform("aloha")
         super().__init__(spec, names, cfg)
-        self.arms = [_Arm(self.model, n, cfg.robot) for n in names.arms]
+        m = self.model
+        self.arms = [_Arm(m, n, cfg.robot) for n in names.arms]
         self.q_home = np.asarray(cfg.robot.home_qpos, dtype=float)
-        self._jac = np.zeros((6, self.model.nv))
+        self._jac = np.zeros((6, m.nv))
+        # Distance [m] from the TCP down to the fingertips along the hand's approach axis.
+        g = names.arms[0].gripper
+        self.fingertip_offset = float(m.site(g.fingertips_site).pos[2] - m.site(g.tcp_site).pos[2])
+        # Each arm's TCP pose (pos, quat) at the home posture, from the forward kinematics.
+        home = mujoco.MjData(m)
+        for a in self.arms:
+            home.qpos[a.qpos] = self.q_home
+        mujoco.mj_kinematics(m, home)
+        self.home_tcp = [(home.site_xpos[a.tcp].copy(), mat_to_quat(home.site_xmat[a.tcp])) for a in self.arms]
 
     # --- robot state ------------------------------------------------------------------------
     def ee_pose(self, arm: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -290,16 +300,6 @@ class AlohaWorld(WorldBase):
             a.fingers.command(self.data, close=not gripper_open)
         self.forward()
 
-    def solve_ik(self, arm: int, pos, quat, iters: int = 100, tol: float = 1e-5) -> bool:
-        """Teleport arm ``arm`` so its TCP reaches (pos, quat) (:func:`tacbench.sim.world.solve_ik`;
-        every velocity of the model is zeroed, as for a reset) and aim its servos there. Returns
-        whether the pose was reached within ``tol``."""
-        a = self.arms[arm]
-        ok = solve_ik(self.model, self.data, a.tcp, a.qpos, a.dof, a.lower, a.upper, pos, quat, iters, tol)
-        self.data.ctrl[a.servos] = self.data.qpos[a.qpos]
-        self.forward()
-        return ok
-
     def joint_step_towards(self, arm: int, pos, quat, speed: float = 1.0) -> np.ndarray:
         """(6,) joint-target deltas in action units that move arm ``arm``'s TCP towards
         (pos, quat): the Cartesian error, clipped to ``speed`` x (10 mm, 0.05 rad), is mapped
@@ -320,9 +320,6 @@ class AlohaWorld(WorldBase):
         return np.clip(dq / self.cfg.robot.joint_step, -1.0, 1.0)
 
     # --- control ----------------------------------------------------------------------------
-    def command_gripper(self, arm: int, close: bool) -> None:
-        self.arms[arm].fingers.command(self.data, close)
-
     def gripper_settled(self, arm: int) -> bool:
         return self.arms[arm].fingers.settled(self.data)
 

@@ -105,10 +105,8 @@ class BimanualHandover(Task):
         self._body = m.body("bar").id
         self._geom = m.geom("bar_geom").id
         self._pads = [tuple(m.geom(g).id for g in world.names.arm_pad_geoms(k)) for k in (LEFT, RIGHT)]
-        # TCP to fingertips along the approach axis [m]: how high the TCP must stay over the table.
-        tips = m.site(world.names.arms[LEFT].gripper.fingertips_site).pos[2]
-        self._tip_depth = float(tips - m.site(world.names.arms[LEFT].gripper.tcp_site).pos[2])
-        self._home_quat = [world.ee_pose(k)[1] for k in (LEFT, RIGHT)]
+        self._home_pos = [pos for pos, _ in world.home_tcp]
+        self._home_quat = [quat for _, quat in world.home_tcp]
         self.reset_expert()
 
     def initialize_episode(self, world: AlohaWorld, rng: np.random.Generator) -> None:
@@ -116,8 +114,6 @@ class BimanualHandover(Task):
         yaw = rng.uniform(*self.YAW_RANGE)
         set_free_body(world, self._joint, [x, y, self.HALF[2]], yaw_quat(yaw))
         world.forward()
-        self._home_quat = [world.ee_pose(k)[1] for k in (LEFT, RIGHT)]
-        self._home_pos = [world.ee_pose(k)[0] for k in (LEFT, RIGHT)]
         self.reset_expert()
 
     def privileged_state(self, world: AlohaWorld) -> dict[str, Any]:
@@ -197,7 +193,7 @@ class BimanualHandover(Task):
         phase = self.expert_phase
         yaw = self._bar_yaw(world)
         grip_l, grip_r = self._grip_point(world, LEFT), self._grip_point(world, RIGHT)
-        z_grasp = max(grip_l[2], self._tip_depth + 0.004)
+        z_grasp = max(grip_l[2], world.fingertip_offset + 0.004)  # the fingertips clear the table
         left = (self._home_pos[LEFT], self._home_quat[LEFT], False)
         right = (self._home_pos[RIGHT] + np.array([0.0, -0.05, 0.05]), self._home_quat[RIGHT], False)
         above_l = np.array([grip_l[0], grip_l[1], z_grasp + self.ABOVE])
@@ -262,11 +258,8 @@ class BimanualHandover(Task):
         self._receive_down = False  # the right hand has reached its approach point
 
     def get_state(self) -> dict[str, Any]:
-        return {**super().get_state(), "receive_down": self._receive_down,
-                "home": [np.asarray(q).tolist() for q in (*self._home_pos, *self._home_quat)]}
+        return {**super().get_state(), "receive_down": self._receive_down}
 
     def set_state(self, world: AlohaWorld, state: dict[str, Any]) -> None:
         super().set_state(world, state)
         self._receive_down = bool(state["receive_down"])
-        h = [np.asarray(v, float) for v in state["home"]]
-        self._home_pos, self._home_quat = h[:2], h[2:]
