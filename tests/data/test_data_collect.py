@@ -178,7 +178,9 @@ def test_noise_injection_executes_noisy_actions_and_stores_the_clean_expert_labe
     clean action. Replaying the stored labels plus the regenerated noise reproduces every
     stored observation, and the expert recomputed at each replayed state equals the label."""
     import tacbench
-    from tacbench.data.collect import ARM_DIMS, NOISE_STREAM
+    from tacbench.data.collect import NOISE_STREAM
+
+    arm = 6  # the Panda's arm dimensions (not the gripper)
 
     sigma = 0.2
     collect(CollectConfig(episodes=2, out=str(tmp_path / "n"), progress=False, env_options=NO_RGB,
@@ -195,7 +197,7 @@ def test_noise_injection_executes_noisy_actions_and_stores_the_clean_expert_labe
             label = data["action"][t]
             np.testing.assert_array_equal(env.unwrapped.expert_action(), label)
             executed = label.copy()
-            executed[:ARM_DIMS] = np.clip(executed[:ARM_DIMS] + rng.normal(0.0, sigma, ARM_DIMS), -1, 1)
+            executed[:arm] = np.clip(executed[:arm] + rng.normal(0.0, sigma, arm), -1, 1)
             obs, *_ = env.step(executed.astype(np.float32))
         assert np.all(np.isin(data["action"][:, 6], (-1.0, 1.0)))  # the gripper is never perturbed
     # a clean collection from the same seeds takes other paths

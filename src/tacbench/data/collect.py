@@ -93,15 +93,14 @@ class CollectConfig:
 # One episode
 
 
-ARM_DIMS = 6  # the Panda's action dimensions perturbed by noise injection (not the gripper)
+NOISE_STREAM = 0x4E4F495345  # mixes the episode seed into the noise generator's seed ("NOISE")
 
 
 def arm_dims(env) -> list[int]:
     """The action dimensions noise injection perturbs: all but the gripper commands (the first
-    ``ARM_DIMS`` on the Panda; both arms' joint deltas on ALOHA)."""
+    six on the Panda; both arms' joint deltas on ALOHA)."""
     grips = set(env.unwrapped.world.gripper_dims)
     return [i for i in range(env.action_space.shape[0]) if i not in grips]
-NOISE_STREAM = 0x4E4F495345  # mixes the episode seed into the noise generator's seed ("NOISE")
 
 
 def run_expert_episode(env, seed: int, stop_on_success: bool = True,

@@ -58,7 +58,7 @@ class Touch:
         self.handles: list[sensors.PadHandle] = []
         self._reader: sensors.TouchReader | None = None
         self.labels: tuple[str, ...] = ("left", "right")  # the pads, set by mount()
-        self._shear = sensors.ShearTracker(sensor, len(self.labels)) if sensor.has_touch else None
+        self._shear: sensors.ShearTracker | None = None  # made by mount() for a sensor with touch
         self._last: dict[str, np.ndarray] | None = None
         self.penetration_m = np.zeros(len(self.labels))  # per pad, at the last observation [m]
 

@@ -366,11 +366,8 @@ class World(WorldBase):
         mujoco.mj_resetData(self.model, self.data)
         d = self.data
         d.qpos[self.arm_qpos] = self.q_home if arm_qpos is None else arm_qpos
-        d.qpos[self.finger_qpos] = FINGER_TRAVEL if gripper_open else 0.0
-        d.qvel[:] = 0.0
+        self.fingers.place(d, FINGER_TRAVEL if gripper_open else 0.0)
         self.command_gripper(close=not gripper_open)
-        d.act[self.gripper_act] = d.qpos[self.finger_qpos]
-        d.qfrc_applied[:] = 0.0
         self.forward()
         self.hold_current_pose()
 

@@ -201,8 +201,7 @@ def place_in_grasp(world: World, joint_id: int, pos, quat, half_width: float, se
     adr = world.model.jnt_qposadr[joint_id]
     d.qpos[adr : adr + 3] = pos
     d.qpos[adr + 3 : adr + 7] = quat
-    d.qpos[world.finger_qpos] = half_width - 0.0003
-    d.act[world.gripper_act] = d.qpos[world.finger_qpos]
+    world.fingers.place(d, half_width - 0.0003)
     world.command_gripper(close=True)
     d.qvel[:] = 0.0
     world.forward()
