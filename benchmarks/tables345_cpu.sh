@@ -5,7 +5,8 @@
 # EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval and real-vs-real
 # floor), tactile FD, the phantom-contact metric and CLRS; the first model also measures CLRS with
 # oracle and random goals (they depend on the IDM only). With POLICY_ROOT set, the reachability
-# gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal.
+# gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal,
+# measured by a second evaluation into wm_eval_MODEL_reach.json (the report merges the two files).
 # GOALS sets the first model's CLRS goals (default model,oracle,random; `model` when another run has
 # measured the oracle and random goals for the task).
 # Resumable: finished collections are reopened, trainings resume or return at once, evaluations
@@ -38,16 +39,19 @@ for task in $TASKS; do
     tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
       > "$dir/train_$m.log" 2>&1
     res=$dir/wm_eval_$m.json
-    extra=(--metrics fvd,clrs)
-    if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ]; then
-      extra=(--metrics fvd,clrs,reachability --policy "$POLICY_ROOT/$task/$POLICY")
-    fi
     if [ ! -f "$res" ]; then
-      tacbench wm eval --model "$dir/$m" --idm "$dir/idm" "${extra[@]}" --clrs-goals "$goals" --episodes "$EPS" \
+      tacbench wm eval --model "$dir/$m" --idm "$dir/idm" --metrics fvd,clrs --clrs-goals "$goals" --episodes "$EPS" \
         --seeds 3 --fvd-clips "$FVD_CLIPS" --out "$res" --no-progress > "$dir/eval_$m.log" 2>&1 \
         || echo "wm eval $task $m failed (see $dir/eval_$m.log)" >&2
     fi
     goals=model
+    # The reachability gain (the slowest metric) in its own file; the report merges the two.
+    res=$dir/wm_eval_${m}_reach.json
+    if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
+      tacbench wm eval --model "$dir/$m" --metrics reachability --policy "$POLICY_ROOT/$task/$POLICY" \
+        --episodes "$EPS" --seeds 3 --out "$res" --no-progress > "$dir/eval_${m}_reach.log" 2>&1 \
+        || echo "wm eval $task $m reachability failed (see $dir/eval_${m}_reach.log)" >&2
+    fi
   done
 done
 shopt -s nullglob

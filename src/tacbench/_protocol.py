@@ -50,8 +50,9 @@ def t_quantile_975(df: int) -> float:
     return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
 
 
-def seed_stats(rates: list[float]) -> dict[str, Any]:
-    """Mean, std (ddof=1) and 95% t-interval over per-seed rates."""
+def seed_stats(rates: list[float], bounds: tuple[float, float] = (0.0, 1.0)) -> dict[str, Any]:
+    """Mean, std (ddof=1) and 95% t-interval over per-seed rates, clipped to ``bounds``
+    ((-1, 1) for a difference of two rates)."""
     r = np.asarray(rates, dtype=float)
     n = len(r)
     mean = float(r.mean())
@@ -59,5 +60,5 @@ def seed_stats(rates: list[float]) -> dict[str, Any]:
     ci = None
     if n > 1:
         half = t_quantile_975(n - 1) * std / math.sqrt(n)
-        ci = [max(0.0, mean - half), min(1.0, mean + half)]
+        ci = [max(bounds[0], mean - half), min(bounds[1], mean + half)]
     return {"per_seed": [float(x) for x in r], "mean": mean, "std": std, "ci95": ci}

@@ -151,6 +151,8 @@ def test_seed_stats_t_interval():
     half = 4.303 * 0.1 / math.sqrt(3)
     assert st["ci95"] == pytest.approx([0.6 - half, 0.6 + half])
     assert seed_stats([1.0, 1.0])["ci95"] == [1.0, 1.0] and seed_stats([0.4])["ci95"] is None
+    lo, hi = seed_stats([-0.1, 0.0, 0.2], bounds=(-1.0, 1.0))["ci95"]  # a difference of rates
+    assert lo < -0.1 and hi > 0.2 and seed_stats([-0.1, 0.0, 0.2])["ci95"][0] == 0.0
     assert t_quantile_975(1000) == pytest.approx(1.962, abs=1e-3) and t_quantile_975(31) < t_quantile_975(30)
 
 

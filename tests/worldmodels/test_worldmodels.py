@@ -256,8 +256,9 @@ def test_wm_report_tables_3_to_5(tmp_path):
         st = lambda m: {"mean": m, "std": 0.0, "per_seed": [m], "ci95": None}
         return {"protocol": "tacbench-wm-v2", "model": model, "task": task, "sensor": "flexitac", "fvd": fvd,
                 "tactile_fd": 1.5, "clrs": st(clrs), "reachability_gain": opt - base,
-                "reachability": {"s_base": st(base), "s_opt": st(opt)}, "fvd_real_floor": 50.0,
-                "phantom_contact": {"phantom_rate": 0.1, "missed_rate": 0.25}}
+                "reachability": {"s_base": st(base), "s_opt": st(opt), "gain": st(opt - base)},
+                "fvd_real_floor": 50.0, "phantom_contact": {"phantom_rate": 0.1, "missed_rate": 0.25},
+                "metrics": ["fvd", "clrs", "reachability"], "run": f"runs/{model}", "checkpoint_step": 10}
 
     oracle = result("vt_crossattn", "peg_insertion", 100.0, 0.5, 0.2, 0.4)
     oracle["clrs_oracle"] = {"mean": 0.9, "std": 0.05, "per_seed": [0.9], "ci95": None}
@@ -269,9 +270,30 @@ def test_wm_report_tables_3_to_5(tmp_path):
     assert md.index("| visual_only |") < md.index("| vt_crossattn |")  # registry order
     assert "| visual_only | 400.0 | 50.0 | 1.50 | 10.0 | 25.0 | 20.0 | -5.0 |" in md  # means over the two tasks
     assert "| vt_crossattn | 100.0 | 50.0 | 1.50 | 10.0 | 25.0 | 50.0 | +20.0 |" in md
-    assert "Table 4" in md and "Table 5" in md and "+20.0 (20 → 40)" in md
+    assert "Table 4" in md and "Table 5" in md and "+20.0 ± 0.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
     assert "| IDM, oracle goals | 90.0 ± 5.0 | – |" in md and "random goals" not in md
+    # The slow reachability gain may come from a second evaluation of the same checkpoint.
+    split = tmp_path / "split"
+    split.mkdir()
+    a, b = result("vt_concat", "peg_insertion", 200.0, 0.4, 0.1, 0.3), result("vt_concat", "peg_insertion",
+                                                                              None, None, 0.1, 0.3)
+    a.update(metrics=["fvd", "clrs"], reachability_gain=None, reachability=None)
+    b.update(metrics=["reachability"], clrs=None, tactile_fd=None, fvd_real_floor=None, phantom_contact=None)
+    b["reachability"]["gain"] = {"mean": 0.2, "std": 0.1, "per_seed": [0.1, 0.2, 0.3], "ci95": [-0.05, 0.45]}
+    for name, r in (("a.json", a), ("b.json", b)):
+        (split / name).write_text(json.dumps(r))
+    md = wm_report(split)[0]
+    assert "| vt_concat | 200.0 | 50.0 | 1.50 | 10.0 | 25.0 | 40.0 | +20.0 |" in md
+    assert "| vt_concat | +20.0 ± 10.0 [-5, +45] (10 → 30) |" in md
+    (split / "c.json").write_text(json.dumps(a))  # FVD and CLRS twice
+    with pytest.raises(ValueError, match="both measure clrs, fvd"):
+        wm_report(split)
+    b["checkpoint_step"] = 20
+    (split / "c.json").unlink()
+    (split / "b.json").write_text(json.dumps(b))
+    with pytest.raises(ValueError, match="different runs or checkpoints"):
+        wm_report(split)
     assert csv_text.splitlines()[0] == ("table,model,task,fvd,tactile_fd,clrs,reachability_gain,fvd_real_floor,"
                                         "phantom_rate,missed_rate")
 
@@ -291,3 +313,20 @@ def test_idm_takes_the_current_touch_when_the_goal_has_none(trained):
     assert camera_only.shape == (7,) and np.all(np.isfinite(camera_only))
     np.testing.assert_allclose(camera_only, idm_action(idm, info, obs, full), rtol=1e-6, atol=1e-6)
     env.close()
+
+
+def test_gain_stats_signed_interval_over_seeds():
+    """R per seed is S_opt - S_base over the episodes that have a goal image; its interval may
+    reach below zero (a planner that hurts)."""
+    from tacbench.worldmodels.reachability import gain_stats
+
+    def ep(s, base, opt, goal=True):
+        return {"seed_index": s, "has_goal": goal, "base_success": base, "opt_success": opt}
+
+    eps = [ep(0, True, False), ep(0, False, False), ep(1, False, True), ep(1, False, True), ep(2, True, True),
+           ep(2, False, False), ep(2, True, True, goal=False)]
+    st = gain_stats(eps, seeds=3)
+    assert st["gain_per_seed"] == [-0.5, 1.0, 0.0] and st["skipped_no_goal"] == 1
+    assert st["reachability_gain"] == pytest.approx(0.5 / 3) == st["gain"]["mean"]
+    lo, hi = st["gain"]["ci95"]
+    assert -1.0 <= lo < 0.0 < hi <= 1.0

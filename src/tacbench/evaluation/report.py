@@ -161,8 +161,28 @@ def _num(x: float | None, fmt: str = "{:.1f}") -> str:
     return MISSING if x is None else fmt.format(x)
 
 
-def _pct(block: dict[str, Any] | None) -> str:
-    return MISSING if not block else f"{100 * block['mean']:.1f} ± {100 * block['std']:.1f}"
+def _pct(block: dict[str, Any] | None, sign: str = "") -> str:
+    """``mean ± std [95% interval]`` of a per-seed stats block, in % (points)."""
+    if not block:
+        return MISSING
+    ci = block.get("ci95")
+    tail = f" [{100 * ci[0]:{sign}.0f}, {100 * ci[1]:{sign}.0f}]" if ci else ""
+    return f"{100 * block['mean']:{sign}.1f} ± {100 * block['std']:.1f}{tail}"
+
+
+def _merge_wm(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """One result from two evaluations of the same world-model checkpoint that measured
+    disjoint metrics (e.g. FVD and CLRS in one file, the slower reachability gain in another)."""
+    where = f"{a['model']} on {a['task']} / {a['sensor']}: {a['_path']} and {b['_path']}"
+    if (a.get("run"), a.get("checkpoint_step")) != (b.get("run"), b.get("checkpoint_step")):
+        raise ValueError(f"two results for {where} come from different runs or checkpoints")
+    shared = set(a.get("metrics", ())) & set(b.get("metrics", ()))
+    if shared:
+        raise ValueError(f"two results for {where} both measure {', '.join(sorted(shared))}")
+    merged = {**a, **{k: v for k, v in b.items() if v is not None and a.get(k) is None}}
+    merged["metrics"] = list(a.get("metrics", ())) + list(b.get("metrics", ()))
+    merged["_path"] = f"{a['_path']} + {b['_path']}"
+    return merged
 
 
 def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
@@ -172,9 +192,7 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     cells: dict[tuple[str, str], dict[str, Any]] = {}
     for r in results:
         key = (r["model"], f"{r['task']} / {r['sensor']}")
-        if key in cells:
-            raise ValueError(f"two results for {key[0]} on {key[1]}: {cells[key]['_path']} and {r['_path']}")
-        cells[key] = r
+        cells[key] = _merge_wm(cells[key], r) if key in cells else r
     models = sorted({m for m, _ in cells}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
     tasks = sorted({t for _, t in cells})
 
@@ -205,11 +223,13 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         md.append(f"| {m} | {_num(f)} | {_num(floor)} | {_num(tf, '{:.2f}')} | {_num(pct(ph))} | {_num(pct(mi))} | "
                   f"{_num(pct(c))} | {_num(pct(g), '{:+.1f}')} |")
         rows.append(["table3", m, "mean", f, tf, c, g, floor, ph, mi])
-    for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds).", lambda r: _pct(r.get("clrs")), None),
-                          ("Table 5: reachability gain R = S_opt - S_base per task, % points.",
+    for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds [95% t-interval]).",
+                           lambda r: _pct(r.get("clrs")), None),
+                          ("Table 5: reachability gain R = S_opt - S_base per task, % points (mean ± std over "
+                           "seeds [95% t-interval] (S_base → S_opt, %)).",
                            lambda r: MISSING if gain(r) is None else
-                           f"{100 * gain(r):+.1f} ({100 * r['reachability']['s_base']['mean']:.0f} → "
-                           f"{100 * r['reachability']['s_opt']['mean']:.0f})", None)):
+                           f"{_pct(r['reachability']['gain'], '+')} ({100 * r['reachability']['s_base']['mean']:.0f}"
+                           f" → {100 * r['reachability']['s_opt']['mean']:.0f})", None)):
         md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from tacbench._deps import require
-from tacbench._protocol import eval_env_seed
+from tacbench._protocol import eval_env_seed, seed_stats
 from tacbench.worldmodels.protocol import GOAL_FRAMES
 from tacbench.worldmodels.rollout import closed_loop, expert_rollout_held, frames_from_obs, success_stats
 
@@ -149,11 +149,13 @@ def reachability_episodes(env, goal_env, runner, predict, jobs, candidates: int,
 
 
 def gain_stats(episodes: list[dict[str, Any]], seeds: int) -> dict[str, Any]:
-    """S_base, S_opt (per-seed stats over the episodes with a goal image) and R = S_opt - S_base."""
+    """S_base, S_opt (per-seed stats over the episodes with a goal image) and R = S_opt - S_base
+    (its mean, and ``gain``: mean, std and 95% t-interval over the per-seed differences)."""
     ok = [e for e in episodes if e["has_goal"]]
     base = success_stats([{"seed_index": e["seed_index"], "success": e["base_success"]} for e in ok], seeds)
     opt = success_stats([{"seed_index": e["seed_index"], "success": e["opt_success"]} for e in ok], seeds)
     gains = [o - b for o, b in zip(opt["per_seed"], base["per_seed"])]
     return {"s_base": base, "s_opt": opt, "reachability_gain": float(np.mean(gains)), "gain_per_seed": gains,
+            "gain": seed_stats(gains, bounds=(-1.0, 1.0)),
             "skipped_no_goal": len(episodes) - len(ok)}
 
