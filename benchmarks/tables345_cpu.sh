@@ -1,14 +1,13 @@
 #!/usr/bin/env bash
 # CPU Tables 3-5 with the `cpu` world-model preset. Per task: a clean expert collection (DEMOS
 # demonstrations, FlexiTac, 64x64 camera, the visible state for a state policy), the IDM and the
-# three world models trained with `--preset cpu`, each then evaluated by `tacbench wm eval` over 3 seeds x
-# EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval and real-vs-real
-# floor), tactile FD, the phantom-contact metric and CLRS; the first model also measures CLRS with
-# oracle and random goals (they depend on the IDM only). With POLICY_ROOT set, the reachability
+# three world models trained with `--preset cpu`. First the IDM alone is measured with oracle and
+# random goals (its ceiling and floor on the task, wm_eval_idm.json; IDM_ONLY=1 stops there, to
+# choose tasks before training world models). Each world model is then evaluated by `tacbench wm
+# eval` over 3 seeds x EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval
+# and real-vs-real floor), tactile FD, the phantom-contact metric and CLRS. With POLICY_ROOT set, the reachability
 # gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal,
 # measured by a second evaluation into wm_eval_MODEL_reach.json (the report merges the two files).
-# GOALS sets the first model's CLRS goals (default model,oracle,random; `model` when another run has
-# measured the oracle and random goals for the task).
 # Resumable: finished collections are reopened, trainings resume or return at once, evaluations
 # whose results file exists are skipped; rerun the same command in a later session to continue.
 # Usage: bash benchmarks/tables345_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
@@ -34,17 +33,21 @@ for task in $TASKS; do
     > "$dir/collect.json" 2> "$dir/collect.log"
   tacbench wm train --model idm --preset cpu --data "$dir/data" --out "$dir/idm" --device cpu --no-progress \
     > "$dir/train_idm.log" 2>&1
-  goals=${GOALS:-model,oracle,random}
+  if [ ! -f "$dir/wm_eval_idm.json" ]; then
+    tacbench wm eval --idm "$dir/idm" --metrics clrs --clrs-goals oracle,random --episodes "$EPS" --seeds 3 \
+      --out "$dir/wm_eval_idm.json" --no-progress > "$dir/eval_idm.log" 2>&1 \
+      || echo "wm eval $task idm failed (see $dir/eval_idm.log)" >&2
+  fi
+  [ -n "${IDM_ONLY:-}" ] && continue
   for m in $MODELS; do  # each model is evaluated as soon as it is trained
     tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
       > "$dir/train_$m.log" 2>&1
     res=$dir/wm_eval_$m.json
     if [ ! -f "$res" ]; then
-      tacbench wm eval --model "$dir/$m" --idm "$dir/idm" --metrics fvd,clrs --clrs-goals "$goals" --episodes "$EPS" \
+      tacbench wm eval --model "$dir/$m" --idm "$dir/idm" --metrics fvd,clrs --clrs-goals model --episodes "$EPS" \
         --seeds 3 --fvd-clips "$FVD_CLIPS" --out "$res" --no-progress > "$dir/eval_$m.log" 2>&1 \
         || echo "wm eval $task $m failed (see $dir/eval_$m.log)" >&2
     fi
-    goals=model
     # The reachability gain (the slowest metric) in its own file; the report merges the two.
     res=$dir/wm_eval_${m}_reach.json
     if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then

@@ -193,10 +193,29 @@ def test_protocol_writes_every_metric(trained):
     assert res["out"] == str(root / "r.json")
     with pytest.raises(ValueError, match="inverse-dynamics run"):
         WMEvalConfig(model=wm, metrics=("clrs",))
+    with pytest.raises(ValueError, match="only to measure the IDM alone"):  # model goals need a model
+        WMEvalConfig(idm=idm, metrics=("clrs",), clrs_goals=("model", "oracle"))
     with pytest.raises(ValueError, match="needs a policy run"):
         WMEvalConfig(model=wm, metrics=("reachability",))
     with pytest.raises(ValueError, match="clrs_goals"):
         WMEvalConfig(model=wm, idm=idm, metrics=("clrs",), clrs_goals=("sim",))
+
+
+def test_idm_alone_measures_its_oracle_ceiling(trained):
+    """Without a world model, `wm eval` measures the IDM with the true and with random goals on
+    its own data's task; the report puts it in the oracle/random rows only."""
+    from tacbench.evaluation.report import wm_report
+    from tacbench.worldmodels.protocol import WMEvalConfig
+    from tacbench.worldmodels.protocol import run as evaluate
+
+    _, idm, _, root = trained
+    out = root / "idm_only" / "r.json"
+    res = evaluate(WMEvalConfig(idm=idm, metrics=("clrs",), clrs_goals=("oracle", "random"), episodes=2, seeds=1,
+                                max_steps=3, out=str(out), progress=False))
+    assert (res["model"], res["run"], res["task"]) == ("idm", idm, "peg_insertion")
+    assert res["clrs"] is None and len(res["clrs_oracle"]["episodes"]) == 2 and "clrs_random" in res
+    md = wm_report(out)[0]
+    assert "| IDM, oracle goals | " in md and "| idm |" not in md
 
 
 def test_model_predictor_ranks_candidates_by_their_final_frame(trained):

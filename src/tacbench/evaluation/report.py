@@ -193,7 +193,8 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     for r in results:
         key = (r["model"], f"{r['task']} / {r['sensor']}")
         cells[key] = _merge_wm(cells[key], r) if key in cells else r
-    models = sorted({m for m, _ in cells}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
+    # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows.
+    models = sorted({m for m, _ in cells if m != "idm"}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
     tasks = sorted({t for _, t in cells})
 
     def mean_of(model: str, get) -> float | None:
@@ -234,8 +235,9 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
         if title.startswith("Table 4"):  # the IDM with the true and with random goals, where measured
+            idm_first = sorted(cells.items(), key=lambda c: c[0][0] != "idm")  # the IDM's own result first
             for kind in ("oracle", "random"):
-                row = [next((_pct(r[f"clrs_{kind}"]) for (_, t2), r in cells.items() if t2 == t
+                row = [next((_pct(r[f"clrs_{kind}"]) for (_, t2), r in idm_first if t2 == t
                              and r.get(f"clrs_{kind}")), None) for t in tasks]
                 if any(row):
                     md.append(f"| IDM, {kind} goals | " + " | ".join(x or MISSING for x in row) + " |")

@@ -85,7 +85,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_train, command="wm train")
 
     p = wsub.add_parser("eval", help="FVD, closed-loop rollout success and reachability gain -> results JSON")
-    p.add_argument("--model", required=True, help="world-model run directory")
+    p.add_argument("--model", default="", help="world-model run directory (may be left out to measure the IDM "
+                   "alone: --metrics clrs --clrs-goals oracle,random)")
     p.add_argument("--idm", default=None, help="inverse-dynamics run (for CLRS)")
     p.add_argument("--policy", default=None, help="policy run (for the reachability gain)")
     p.add_argument("--task", default=None, help="default: the world model's training task")

@@ -62,7 +62,8 @@ RANDOM_GOAL_SEEDS = (10_000, 10_001, 10_002)  # expert episodes of the random-go
 @dataclass(frozen=True)
 class WMEvalConfig:
     """Attributes:
-        model: world-model run directory (``tacbench wm train --out``).
+        model: world-model run directory (``tacbench wm train --out``); may be left empty when
+            only the IDM is measured (:attr:`idm_only`), the IDM's data then naming the task.
         idm: inverse-dynamics run (needed for ``clrs``).
         policy: policy run (needed for ``reachability``).
         task, sensor: default: those of the world model's training data.
@@ -102,12 +103,20 @@ class WMEvalConfig:
     device: str = "cpu"
     progress: bool = True
 
+    @property
+    def idm_only(self) -> bool:
+        """Whether the measurements depend on the IDM alone (CLRS with oracle and random goals:
+        the IDM's ceiling on a task, measurable before any world model is trained)."""
+        return tuple(self.metrics) == ("clrs",) and "model" not in self.clrs_goals
+
     def __post_init__(self) -> None:
-        if not self.model:
-            raise ValueError("WMEvalConfig.model (a world-model run directory) must be given")
         bad = [m for m in self.metrics if m not in METRICS]
         if bad:
             raise ValueError(f"unknown metrics {bad}; choose from {METRICS}")
+        if not self.model and not (self.idm and self.idm_only):
+            raise ValueError("WMEvalConfig.model (a world-model run directory) must be given; it may be left out "
+                             "only to measure the IDM alone (idm=..., metrics=('clrs',), clrs_goals from "
+                             "'oracle', 'random')")
         if "clrs" in self.metrics and not self.idm:
             raise ValueError("CLRS needs an inverse-dynamics run (idm=..., `tacbench wm train --model idm`)")
         if "reachability" in self.metrics and not self.policy:
@@ -151,14 +160,21 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     from tacbench.worldmodels.train import load_model
 
     t0 = time.perf_counter()
-    wm, info = load_model(cfg.model, device=cfg.device)
-    if info["name"] == "idm":
-        raise ValueError(f"{cfg.model} is an inverse-dynamics run; pass a world model as model and it as idm")
-    task, sensor, env_options = data_env(info, cfg.task, cfg.sensor)
-    out = Path(cfg.out) if cfg.out else Path(cfg.model) / f"wm_eval_{task}_{sensor}.json"
+    wm = info = None
+    if cfg.model:
+        wm, info = load_model(cfg.model, device=cfg.device)
+        if info["name"] == "idm":
+            raise ValueError(f"{cfg.model} is an inverse-dynamics run; pass a world model as model and it as idm")
+    if "clrs" in cfg.metrics:
+        idm, idm_info = load_model(cfg.idm, device=cfg.device)
+        if idm_info["name"] != "idm":
+            raise ValueError(f"{cfg.idm} is not an inverse-dynamics run (it is {idm_info['name']})")
+    source = info or idm_info  # without a world model the IDM's data name the task
+    task, sensor, env_options = data_env(source, cfg.task, cfg.sensor)
+    out = Path(cfg.out) if cfg.out else Path(cfg.model or cfg.idm) / f"wm_eval_{task}_{sensor}.json"
     tqdm = require("tqdm", "progress bars").tqdm if cfg.progress else None
-    res: dict[str, Any] = {"protocol": PROTOCOL, "model": info["name"], "run": str(cfg.model), "task": task,
-                           "sensor": sensor, "checkpoint_step": info["step"],
+    res: dict[str, Any] = {"protocol": PROTOCOL, "model": source["name"], "run": str(cfg.model or cfg.idm),
+                           "task": task, "sensor": sensor, "checkpoint_step": source["step"],
                            "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
                            "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
     env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
@@ -179,9 +195,6 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         from tacbench.worldmodels.clrs import ExpertGoals, ModelGoals, RandomGoals, clrs_episodes
         from tacbench.worldmodels.rollout import expert_rollout, success_stats
 
-        idm, idm_info = load_model(cfg.idm, device=cfg.device)
-        if idm_info["name"] != "idm":
-            raise ValueError(f"{cfg.idm} is not an inverse-dynamics run (it is {idm_info['name']})")
         for kind in cfg.clrs_goals:
             if kind == "model":
                 goals = ModelGoals(wm, info, cfg.device)
