@@ -287,7 +287,9 @@ def test_wm_report_tables_3_to_5(tmp_path):
         (tmp_path / f"{i}.json").write_text(json.dumps(r))
     md, csv_text = wm_report(tmp_path)
     assert md.index("| visual_only |") < md.index("| vt_crossattn |")  # registry order
-    assert "| visual_only | 400.0 | 50.0 | 1.50 | 10.0 | 25.0 | 20.0 | -5.0 |" in md  # means over the two tasks
+    # Table 3 averages over the tasks every model has (peg only); stack_cube is in Tables 4-5 only.
+    assert "every model was evaluated on: peg_insertion / flexitac)" in md
+    assert "| visual_only | 300.0 | 50.0 | 1.50 | 10.0 | 25.0 | 10.0 | -10.0 |" in md
     assert "| vt_crossattn | 100.0 | 50.0 | 1.50 | 10.0 | 25.0 | 50.0 | +20.0 |" in md
     assert "Table 4" in md and "Table 5" in md and "+20.0 ± 0.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
@@ -302,14 +304,16 @@ def test_wm_report_tables_3_to_5(tmp_path):
     b["reachability"]["gain"] = {"mean": 0.2, "std": 0.1, "per_seed": [0.1, 0.2, 0.3], "ci95": [-0.05, 0.45]}
     for name, r in (("a.json", a), ("b.json", b)):
         (split / name).write_text(json.dumps(r))
+    (split / "d.json").write_text(json.dumps({**a, "task": "stack_cube", "fvd": 400.0}))  # no R there
     md = wm_report(split)[0]
-    assert "| vt_concat | 200.0 | 50.0 | 1.50 | 10.0 | 25.0 | 40.0 | +20.0 |" in md
+    assert "| vt_concat | 300.0 | 50.0 | 1.50 | 10.0 | 25.0 | 40.0 | +20.0 (1/2 tasks) |" in md
     assert "| vt_concat | +20.0 ± 10.0 [-5, +45] (10 → 30) |" in md
     (split / "c.json").write_text(json.dumps(a))  # FVD and CLRS twice
     with pytest.raises(ValueError, match="both measure clrs, fvd"):
         wm_report(split)
     b["checkpoint_step"] = 20
     (split / "c.json").unlink()
+    (split / "d.json").unlink()
     (split / "b.json").write_text(json.dumps(b))
     with pytest.raises(ValueError, match="different runs or checkpoints"):
         wm_report(split)

@@ -170,6 +170,11 @@ def _pct(block: dict[str, Any] | None, sign: str = "") -> str:
     return f"{100 * block['mean']:{sign}.1f} ± {100 * block['std']:.1f}{tail}"
 
 
+def _of_tasks(n: int, n_all: int) -> str:
+    """`` (n/N tasks)`` where a Table 3 mean covers fewer than the row's tasks."""
+    return "" if n in (0, n_all) else f" ({n}/{n_all} tasks)"
+
+
 def _merge_wm(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     """One result from two evaluations of the same world-model checkpoint that measured
     disjoint metrics (e.g. FVD and CLRS in one file, the slower reachability gain in another)."""
@@ -197,15 +202,25 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     models = sorted({m for m, _ in cells if m != "idm"}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
     tasks = sorted({t for _, t in cells})
 
+    # Table 3 averages over the tasks that every model was evaluated on, so that its rows compare
+    # like with like; the other tasks appear in Tables 4 and 5 only.
+    common = [t for t in tasks if all((m, t) in cells for m in models)]
+    scope = (f"means over the tasks every model was evaluated on: {', '.join(common)}" if common else
+             "no task has every model: means over each model's own tasks")
+
+    def values(model: str, get) -> list[float]:
+        vals = [get(cells[model, t]) for t in (common or tasks) if (model, t) in cells]
+        return [v for v in vals if v is not None]
+
     def mean_of(model: str, get) -> float | None:
-        vals = [get(cells[model, t]) for t in tasks if (model, t) in cells]
-        vals = [v for v in vals if v is not None]
+        vals = values(model, get)
         return sum(vals) / len(vals) if vals else None
 
     clrs = lambda r: r["clrs"]["mean"] if r.get("clrs") else None
     gain = lambda r: r.get("reachability_gain")
-    md = ["Table 3: world models (means over the tasks evaluated: " + ", ".join(tasks) + "). FVD and tactile FD "
-          "lower is better; CLRS and R (reachability gain) in % points, higher is better.", "",
+    md = [f"Table 3: world models ({scope}). FVD and tactile FD "
+          "lower is better; CLRS and R (reachability gain) in % points, higher is better; a cell measured on "
+          "fewer of these tasks says on how many.", "",
           "FVD floor: real held-out vs real training windows (what a perfect model scores). Phantom / missed: "
           "% of the frames without / with real contact where the imagined touch shows / lacks it "
           "(tacbench.worldmodels.contact).", "",
@@ -221,8 +236,9 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         ph, mi = mean_of(m, phantom("phantom_rate")), mean_of(m, phantom("missed_rate"))
         c = mean_of(m, clrs)
         g = mean_of(m, gain)
+        of = lambda get, m=m: _of_tasks(len(values(m, get)), len([t for t in (common or tasks) if (m, t) in cells]))
         md.append(f"| {m} | {_num(f)} | {_num(floor)} | {_num(tf, '{:.2f}')} | {_num(pct(ph))} | {_num(pct(mi))} | "
-                  f"{_num(pct(c))} | {_num(pct(g), '{:+.1f}')} |")
+                  f"{_num(pct(c))}{of(clrs)} | {_num(pct(g), '{:+.1f}')}{of(gain)} |")
         rows.append(["table3", m, "mean", f, tf, c, g, floor, ph, mi])
     for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds [95% t-interval]).",
                            lambda r: _pct(r.get("clrs")), None),
