@@ -353,3 +353,19 @@ def test_gain_stats_signed_interval_over_seeds():
     assert st["reachability_gain"] == pytest.approx(0.5 / 3) == st["gain"]["mean"]
     lo, hi = st["gain"]["ci95"]
     assert -1.0 <= lo < 0.0 < hi <= 1.0
+
+
+def test_final_camera_is_the_rollouts_last_frame(trained):
+    """The planner's one-decode shortcut gives the frame the full rollout ends on."""
+    import torch
+
+    import tacbench
+    from tacbench.worldmodels.rollout import frames_from_obs
+
+    wm, info = load_model(trained[0])
+    env = tacbench.make("peg_insertion", sensor="flexitac", camera_size=(32, 32))
+    obs, _ = env.reset(seed=1)
+    frames = {k: v.expand(3, *v.shape[1:]) for k, v in frames_from_obs(obs, info["spec"], info["normalizer"]).items()}
+    acts = torch.randn(3, 4, 7, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(wm.final_camera(frames, acts), wm.rollout(frames, acts)["rgb"][:, -1])
+    env.close()

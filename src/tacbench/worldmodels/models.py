@@ -290,11 +290,14 @@ class LatentWorldModel(nn.Module):
             z["tau"] = self.ae["tau"].encode(_tactile(frames, self.tactile_keys))
         return {s: g.flatten(2).transpose(1, 2) for s, g in z.items()}
 
+    def _decode_tokens(self, s: str, tok: torch.Tensor) -> torch.Tensor:
+        h, w = self.ae[s].grid
+        return self.ae[s].decode(tok.transpose(1, 2).reshape(tok.shape[0], -1, h, w))
+
     def decode(self, z: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         out = {}
         for s, tok in z.items():
-            h, w = self.ae[s].grid
-            img = self.ae[s].decode(tok.transpose(1, 2).reshape(tok.shape[0], -1, h, w))
+            img = self._decode_tokens(s, tok)
             if s == "v":
                 out[CAMERA_KEY] = img
             else:
@@ -319,6 +322,12 @@ class LatentWorldModel(nn.Module):
         """Predicted frames after each action: {key: (B, T, C, H, W)}."""
         decoded = [self.decode(z) for z in self.rollout_latent(self.encode(frames), actions)]
         return {k: torch.stack([d[k] for d in decoded], 1) for k in decoded[0]}
+
+    @torch.no_grad()
+    def final_camera(self, frames: Mapping[str, torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
+        """The camera frame after the last action, (B, 3, H, W): ``rollout(...)["rgb"][:, -1]``
+        with one decode instead of one per step and modality (the planner's hot path)."""
+        return self._decode_tokens("v", self.rollout_latent(self.encode(frames), actions)[-1]["v"])
 
     def goal_latent(self, z: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         return self.step(z, self.goal_token.expand(next(iter(z.values())).shape[0], -1))

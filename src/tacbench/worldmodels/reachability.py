@@ -29,9 +29,10 @@ class ModelPredictor:
         m = len(candidates)
         frames = frames_from_obs(obs, self.info["spec"], self.info["normalizer"], self.device)
         frames = {k: v.expand(m, *v.shape[1:]) for k, v in frames.items()}
-        acts = self.info["normalizer"].normalize("action", candidates.astype(np.float32))
-        pred = self.wm.rollout(frames, torch.from_numpy(np.ascontiguousarray(acts, dtype=np.float32)).to(self.device))
-        return pred["rgb"][:, -1].permute(0, 2, 3, 1).cpu().numpy()
+        acts = np.ascontiguousarray(self.info["normalizer"].normalize("action", candidates.astype(np.float32)),
+                                    dtype=np.float32)
+        final = self.wm.final_camera(frames, torch.from_numpy(acts).to(self.device))
+        return final.permute(0, 2, 3, 1).cpu().numpy()
 
 
 class SimulatorPredictor:
