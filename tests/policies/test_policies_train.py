@@ -151,3 +151,18 @@ def test_a_run_without_steps_is_refused_before_writing_anything(tiny_store, tmp_
     with pytest.raises(ValueError, match="steps must be >= 1, got 0"):
         run(_cfg(tiny_store, tmp_path / "run", steps=0))
     assert not (tmp_path / "run").exists()
+
+
+def test_resume_accepts_the_same_data_by_another_path(tmp_path, monkeypatch):
+    """A run trained on ``runs/x/data`` resumes when the same store is named by its absolute
+    path (and the other way round); another store is still refused."""
+    import json
+
+    from tacbench.training.loop import CONFIG_FILE, check_resume
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / CONFIG_FILE).write_text(json.dumps({"train": {"data": "runs/x/data", "lr": 1e-3}}))
+    check_resume(tmp_path / "run", {"data": str(tmp_path / "runs" / "x" / "data"), "lr": 1e-3}, ())
+    with pytest.raises(ValueError, match=r"different configuration \(data\)"):
+        check_resume(tmp_path / "run", {"data": str(tmp_path / "runs" / "y" / "data"), "lr": 1e-3}, ())

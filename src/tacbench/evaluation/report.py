@@ -167,7 +167,8 @@ def _pct(block: dict[str, Any] | None, sign: str = "") -> str:
         return MISSING
     ci = block.get("ci95")
     tail = f" [{100 * ci[0]:{sign}.0f}, {100 * ci[1]:{sign}.0f}]" if ci else ""
-    return f"{100 * block['mean']:{sign}.1f} ± {100 * block['std']:.1f}{tail}"
+    mean = round(100 * block["mean"], 9) + 0.0  # no "-0.0" from a difference that is zero up to rounding
+    return f"{mean:{sign}.1f} ± {100 * block['std']:.1f}{tail}"
 
 
 def _of_tasks(n: int, n_all: int) -> str:

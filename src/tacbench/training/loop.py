@@ -142,7 +142,10 @@ def check_resume(run: Path, train: dict[str, Any], resumable: Iterable[str]) -> 
         raise CheckpointError(f"{run / CONFIG_FILE}: has no 'train' configuration")
     new = json.loads(json.dumps(train))
     keep = set(resumable)
-    diff = sorted(k for k in set(old) | set(new) if k not in keep and old.get(k) != new.get(k))
+    # The dataset may be named by a relative path once and an absolute one the next time.
+    same_data = lambda a, b: isinstance(a, str) and isinstance(b, str) and os.path.realpath(a) == os.path.realpath(b)
+    diff = sorted(k for k in set(old) | set(new) if k not in keep and old.get(k) != new.get(k)
+                  and not (k == "data" and same_data(old.get(k), new.get(k))))
     if diff:
         raise ValueError(f"{run} holds a run with a different configuration ({', '.join(diff)}); "
                          "use another --out or the same settings")
