@@ -14,7 +14,8 @@
 set -euo pipefail
 OUT=${1:-runs/wm_cpu}
 EPS=${2:-10}
-TASKS=${TASKS:-"sliding_door_open pulling_door_open gears_assembly"}
+# The three tasks whose IDM passes its oracle check (gears_assembly's does not: RESULTS.md, session f).
+TASKS=${TASKS:-"sliding_door_open pulling_door_open hinge_door_open"}
 MODELS=${MODELS:-"vt_crossattn vt_concat visual_only"}
 DEMOS=${DEMOS:-100}
 # I3D costs about 1.1 s a clip on one loaded EPYC core and FVD runs it on three sets (real,
