@@ -59,6 +59,33 @@ def test_a_failed_set_state_leaves_the_env_as_it_was(env, entry):
     assert same_state(env.get_state(), current)
 
 
+@pytest.mark.parametrize("task", tacbench.list_tasks())
+def test_set_state_starts_a_fresh_env_exactly(task):
+    """A never-reset env (a planner's twin) takes a snapshot and continues as the original does;
+    a rejected snapshot leaves it needing a reset."""
+    src = tacbench.make(task, sensor="flexitac", render_mode=None, observe_rgb=False)
+    src.reset(seed=4)
+    for _ in range(3):
+        src.step(src.expert_action())
+    state = src.get_state()
+    twin = tacbench.make(task, sensor="flexitac", render_mode=None, observe_rgb=False)
+    with pytest.raises(ValueError, match="lacks entries"):
+        twin.set_state({"physics": state["physics"]})
+    with pytest.raises(Exception):  # noqa: B017 - any rejection
+        twin.set_state({**state, "elapsed": "not a number"})
+    with pytest.raises(gym.error.ResetNeeded):
+        twin.get_state()
+    twin.set_state(state)
+    assert same_state(twin.get_state(), state)
+    a = src.expert_action()
+    np.testing.assert_array_equal(twin.expert_action(), a)
+    ours, theirs = src.step(a)[0], twin.step(a)[0]
+    for k, v in ours.items():
+        np.testing.assert_array_equal(theirs[k], v, err_msg=f"{task}: {k}")
+    src.close()
+    twin.close()
+
+
 def test_is_success_mirrors_success(env):
     _, info = env.reset(seed=0)
     assert info["is_success"] is info["success"] is False

@@ -218,6 +218,32 @@ def test_idm_alone_measures_its_oracle_ceiling(trained):
     assert "| IDM, oracle goals | " in md and "| idm |" not in md
 
 
+def test_simulator_as_predictor_measures_the_ceiling_of_r(trained):
+    """``predictor="simulator"`` ranks the policy's candidates by the simulator's own final frames
+    (no world model: the IDM's data define the env); the report shows it as Table 5's ceiling row."""
+    from tacbench.evaluation.report import wm_report
+    from tacbench.worldmodels.protocol import WMEvalConfig
+    from tacbench.worldmodels.protocol import run as evaluate
+
+    _, idm, pol, root = trained
+    out = root / "sim" / "r.json"
+    res = evaluate(WMEvalConfig(idm=idm, policy=pol, metrics=("reachability",), predictor="simulator",
+                                plan_horizon=2, candidates=2, episodes=2, seeds=1, max_steps=3, out=str(out),
+                                progress=False))
+    assert (res["model"], res["task"], res["checkpoint_step"]) == ("simulator", "peg_insertion", None)
+    r = res["reachability"]
+    assert (r["predictor"], r["plan_horizon"], r["candidates"]) == ("simulator", 2, 2)
+    assert len(r["episodes"]) == 2 and all(e["opt_steps"] <= 3 for e in r["episodes"] if e["has_goal"])
+    md = wm_report(out)[0]
+    assert "| simulator as W (ceiling) | " in md and "| simulator |" not in md
+    with pytest.raises(ValueError, match="reachability gain alone"):
+        WMEvalConfig(idm=idm, policy=pol, metrics=("clrs", "reachability"), predictor="simulator")
+    with pytest.raises(ValueError, match="needs plan_horizon"):
+        WMEvalConfig(idm=idm, policy=pol, metrics=("reachability",), predictor="simulator")
+    with pytest.raises(ValueError, match="predictor must be one of"):
+        WMEvalConfig(idm=idm, policy=pol, metrics=("reachability",), predictor="oracle")
+
+
 def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
     """The planner executes the first action of the candidate whose predicted final frame is
     nearest the goal image (here a predictor that returns known frames)."""

@@ -310,6 +310,13 @@ class TacBenchEnv(gym.Env):
                          - set(state))
         if missing:
             raise ValueError(f"state lacks entries {missing}")
+        if self._needs_reset:  # no episode yet (a fresh env): nothing to put back on failure
+            try:
+                self._apply_state(state)
+            except Exception:
+                self._needs_reset = True
+                raise
+            return
         before = self._snapshot()
         before_meta = (self._last_obs, self._expert_cache, self._needs_reset)
         try:

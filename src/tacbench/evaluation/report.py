@@ -199,8 +199,10 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     for r in results:
         key = (r["model"], f"{r['task']} / {r['sensor']}")
         cells[key] = _merge_wm(cells[key], r) if key in cells else r
-    # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows.
-    models = sorted({m for m, _ in cells if m != "idm"}, key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
+    # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows,
+    # the simulator's (`--predictor simulator`) only the ceiling row of Table 5.
+    models = sorted({m for m, _ in cells if m not in ("idm", "simulator")},
+                    key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
     tasks = sorted({t for _, t in cells})
 
     # Table 3 averages over the tasks that every model was evaluated on, so that its rows compare
@@ -241,16 +243,23 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         md.append(f"| {m} | {_num(f)} | {_num(floor)} | {_num(tf, '{:.2f}')} | {_num(pct(ph))} | {_num(pct(mi))} | "
                   f"{_num(pct(c))}{of(clrs)} | {_num(pct(g), '{:+.1f}')}{of(gain)} |")
         rows.append(["table3", m, "mean", f, tf, c, g, floor, ph, mi])
-    for title, get, _ in (("Table 4: CLRS per task, % (mean ± std over seeds [95% t-interval]).",
-                           lambda r: _pct(r.get("clrs")), None),
-                          ("Table 5: reachability gain R = S_opt - S_base per task, % points (mean ± std over "
-                           "seeds [95% t-interval] (S_base → S_opt, %)).",
-                           lambda r: MISSING if gain(r) is None else
-                           f"{_pct(r['reachability']['gain'], '+')} ({100 * r['reachability']['s_base']['mean']:.0f}"
-                           f" → {100 * r['reachability']['s_opt']['mean']:.0f})", None)):
+    def gain_cell(r: dict[str, Any]) -> str:
+        if gain(r) is None:
+            return MISSING
+        reach = r["reachability"]
+        return (f"{_pct(reach['gain'], '+')} ({100 * reach['s_base']['mean']:.0f} → "
+                f"{100 * reach['s_opt']['mean']:.0f})")
+
+    for title, get in (("Table 4: CLRS per task, % (mean ± std over seeds [95% t-interval]).",
+                        lambda r: _pct(r.get("clrs"))),
+                       ("Table 5: reachability gain R = S_opt - S_base per task, % points (mean ± std over "
+                        "seeds [95% t-interval] (S_base → S_opt, %)).", gain_cell)):
         md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
+        if title.startswith("Table 5") and any(m == "simulator" for m, _ in cells):  # R's ceiling
+            md.append("| simulator as W (ceiling) | " + " | ".join(
+                gain_cell(cells["simulator", t]) if ("simulator", t) in cells else MISSING for t in tasks) + " |")
         if title.startswith("Table 4"):  # the IDM with the true and with random goals, where measured
             idm_first = sorted(cells.items(), key=lambda c: c[0][0] != "idm")  # the IDM's own result first
             for kind in ("oracle", "random"):

@@ -34,7 +34,7 @@ def eval_config_from_args(args: argparse.Namespace):
     over = {k: v for k, v in {"task": args.task, "sensor": args.sensor, "episodes": args.episodes,
                               "seeds": args.seeds, "candidates": args.candidates, "plan_horizon": args.horizon,
                               "fvd_clips": args.fvd_clips, "max_steps": args.max_steps, "out": args.out,
-                              "goal_frame": args.goal_frame,
+                              "goal_frame": args.goal_frame, "predictor": args.predictor,
                               "clrs_goals": tuple(args.clrs_goals.split(",")) if args.clrs_goals else None,
                               "device": args.device}.items() if v is not None}
     return WMEvalConfig(model=args.model, idm=args.idm, policy=args.policy, metrics=metrics,
@@ -104,6 +104,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                         "expert's true frames k steps ahead), random (default: model)")
     p.add_argument("--goal-frame", default=None, choices=("held_success", "final"),
                    help="reachability goal image: the expert's frame at held success (default) or its last frame")
+    p.add_argument("--predictor", default=None, choices=("model", "simulator"),
+                   help="what ranks the reachability candidates: the world model (default) or the simulator "
+                        "itself (R's ceiling for this policy; with --metrics reachability, --idm for the env "
+                        "and --horizon when no --model is given)")
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--out", default=None, help="results JSON (default: MODEL/wm_eval_<task>_<sensor>.json)")
     p.add_argument("--device", default=None)

@@ -55,6 +55,7 @@ PROTOCOL = "tacbench-wm-v2"
 METRICS = ("fvd", "clrs", "reachability")
 GOAL_FRAMES = ("held_success", "final")  # the reachability goal image (WMEvalConfig.goal_frame)
 CLRS_GOALS = ("model", "oracle", "random")  # goal providers for CLRS (WMEvalConfig.clrs_goals)
+PREDICTORS = ("model", "simulator")  # final-frame predictors for reachability (WMEvalConfig.predictor)
 RANDOM_GOAL_SEEDS = (10_000, 10_001, 10_002)  # expert episodes of the random-goal pool: neither
 # collection (0, 1, ...) nor evaluation seeds
 
@@ -63,14 +64,22 @@ RANDOM_GOAL_SEEDS = (10_000, 10_001, 10_002)  # expert episodes of the random-go
 class WMEvalConfig:
     """Attributes:
         model: world-model run directory (``tacbench wm train --out``); may be left empty when
-            only the IDM is measured (:attr:`idm_only`), the IDM's data then naming the task.
+            only the IDM is measured (:attr:`idm_only`) or the simulator is the predictor, the
+            IDM's data then defining the task and env (its camera size included).
         idm: inverse-dynamics run (needed for ``clrs``).
         policy: policy run (needed for ``reachability``).
         task, sensor: default: those of the world model's training data.
         metrics: which of ``fvd``, ``clrs``, ``reachability`` to measure.
         episodes: closed-loop episodes per evaluation seed; seeds: evaluation seeds.
         candidates: M, sampled action sequences per planning step (paper: 16).
-        plan_horizon: H of the planner (default: the world model's training horizon).
+        plan_horizon: H of the planner (default: the world model's training horizon; needed
+            with the simulator as predictor and no world model).
+        predictor: what predicts the candidates' final frames for the reachability gain:
+            ``"model"`` (the world model) or ``"simulator"`` (the simulator itself from the
+            env's state, :class:`~tacbench.worldmodels.reachability.SimulatorPredictor`: the
+            ceiling of R for this policy, goal image and planner, against which a world model's
+            R is read, as the oracle goals are for CLRS). Results then name the model
+            ``simulator``.
         fvd_clips, clip_len: FVD windows from the held-out episodes (the literature uses 256 or
             more; fewer give a wide ``fvd_ci``).
         goal_frame: the reachability goal image: ``"held_success"`` or ``"final"``.
@@ -96,6 +105,7 @@ class WMEvalConfig:
     fvd_clips: int = 256
     clip_len: int = 16
     goal_frame: str = "held_success"
+    predictor: str = "model"
     clrs_goals: tuple[str, ...] = ("model",)
     videos: int = 2
     max_steps: int | None = None
@@ -109,14 +119,26 @@ class WMEvalConfig:
         the IDM's ceiling on a task, measurable before any world model is trained)."""
         return tuple(self.metrics) == ("clrs",) and "model" not in self.clrs_goals
 
+    @property
+    def simulator_only(self) -> bool:
+        """Whether only the reachability gain is measured, with the simulator as predictor."""
+        return tuple(self.metrics) == ("reachability",) and self.predictor == "simulator"
+
     def __post_init__(self) -> None:
         bad = [m for m in self.metrics if m not in METRICS]
         if bad:
             raise ValueError(f"unknown metrics {bad}; choose from {METRICS}")
-        if not self.model and not (self.idm and self.idm_only):
+        if self.predictor not in PREDICTORS:
+            raise ValueError(f"WMEvalConfig.predictor must be one of {PREDICTORS}, got {self.predictor!r}")
+        if self.predictor == "simulator" and not self.simulator_only:
+            raise ValueError("the simulator predictor measures the reachability gain alone (metrics=('reachability',))")
+        if not self.model and not (self.idm and (self.idm_only or self.simulator_only)):
             raise ValueError("WMEvalConfig.model (a world-model run directory) must be given; it may be left out "
                              "only to measure the IDM alone (idm=..., metrics=('clrs',), clrs_goals from "
-                             "'oracle', 'random')")
+                             "'oracle', 'random') or the simulator's reachability gain (idm=... for the env, "
+                             "predictor='simulator', metrics=('reachability',))")
+        if self.simulator_only and not self.model and self.plan_horizon is None:
+            raise ValueError("the simulator predictor without a world model needs plan_horizon (H)")
         if "clrs" in self.metrics and not self.idm:
             raise ValueError("CLRS needs an inverse-dynamics run (idm=..., `tacbench wm train --model idm`)")
         if "reachability" in self.metrics and not self.policy:
@@ -165,7 +187,7 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
         wm, info = load_model(cfg.model, device=cfg.device)
         if info["name"] == "idm":
             raise ValueError(f"{cfg.model} is an inverse-dynamics run; pass a world model as model and it as idm")
-    if "clrs" in cfg.metrics:
+    if "clrs" in cfg.metrics or not cfg.model:
         idm, idm_info = load_model(cfg.idm, device=cfg.device)
         if idm_info["name"] != "idm":
             raise ValueError(f"{cfg.idm} is not an inverse-dynamics run (it is {idm_info['name']})")
@@ -173,8 +195,10 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     task, sensor, env_options = data_env(source, cfg.task, cfg.sensor)
     out = Path(cfg.out) if cfg.out else Path(cfg.model or cfg.idm) / f"wm_eval_{task}_{sensor}.json"
     tqdm = require("tqdm", "progress bars").tqdm if cfg.progress else None
-    res: dict[str, Any] = {"protocol": PROTOCOL, "model": source["name"], "run": str(cfg.model or cfg.idm),
-                           "task": task, "sensor": sensor, "checkpoint_step": source["step"],
+    simulator = cfg.predictor == "simulator"
+    res: dict[str, Any] = {"protocol": PROTOCOL, "model": "simulator" if simulator else source["name"],
+                           "run": str(cfg.model or cfg.idm), "task": task, "sensor": sensor,
+                           "checkpoint_step": None if simulator else source["step"],
                            "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
                            "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
     env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
@@ -210,23 +234,30 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
             res[name] = {**success_stats(eps, cfg.seeds), "episodes": eps, "idm": str(cfg.idm)}
     if "reachability" in cfg.metrics:
         from tacbench.policies.runner import PolicyRunner, RunnerConfig
-        from tacbench.worldmodels.reachability import ModelPredictor, gain_stats, reachability_episodes
+        from tacbench.worldmodels import reachability as rc
 
         horizon = cfg.plan_horizon or info["cfg"].horizon
+        if simulator:  # rolled out in a render-free twin; only each final frame is rendered
+            twin = make(task, sensor=sensor, **{**env_options, "observe_rgb": False})
+            predictor = rc.SimulatorPredictor(twin=twin)
+        else:
+            predictor = rc.ModelPredictor(wm, info, cfg.device)
         eps = []
-        bar = tqdm(total=len(jobs), desc=f"R {info['name']} on {task}", unit="ep") if tqdm else None
+        bar = tqdm(total=len(jobs), desc=f"R {res['model']} on {task}", unit="ep") if tqdm else None
         for s in range(cfg.seeds):  # the policy's sampling seed is the seed index, as in `tacbench eval`
             runner = PolicyRunner.from_run(cfg.policy, RunnerConfig(n_action_steps=1, seed=s, device=cfg.device))
-            eps += reachability_episodes(env, goal_env, runner, ModelPredictor(wm, info, cfg.device),
+            eps += rc.reachability_episodes(env, goal_env, runner, predictor,
                                          [j for j in jobs if j[0] == s], cfg.candidates, horizon, max_steps, bar,
                                          cfg.goal_frame)
         if bar is not None:
             bar.close()
-        stats = gain_stats(eps, cfg.seeds)
+        stats = rc.gain_stats(eps, cfg.seeds)
         res["reachability_gain"] = stats.pop("reachability_gain")
         res["reachability"] = {**stats, "policy": str(cfg.policy), "candidates": cfg.candidates,
                                "goal_frame": cfg.goal_frame,
-                               "plan_horizon": horizon, "episodes": eps}
+                               "plan_horizon": horizon, "predictor": cfg.predictor, "episodes": eps}
+        if simulator:
+            twin.close()
     env.close()
     if goal_env is not None:
         goal_env.close()
