@@ -7,7 +7,9 @@
 # eval` over 3 seeds x EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval
 # and real-vs-real floor), tactile FD, the phantom-contact metric and CLRS. With POLICY_ROOT set, the reachability
 # gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal,
-# measured by a second evaluation into wm_eval_MODEL_reach.json (the report merges the two files).
+# measured by a second evaluation into wm_eval_MODEL_reach.json (the report merges the two files);
+# SIM_REACH=1 also measures R with the simulator as the predictor (wm_eval_simulator_reach.json,
+# R's ceiling for that policy and planner; H = 8, the `cpu` world models' horizon).
 # Resumable: finished collections are reopened, trainings resume or return at once, evaluations
 # whose results file exists are skipped; rerun the same command in a later session to continue.
 # Usage: bash benchmarks/tables345_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
@@ -38,6 +40,13 @@ for task in $TASKS; do
     tacbench wm eval --idm "$dir/idm" --metrics clrs --clrs-goals oracle,random --episodes "$EPS" --seeds 3 \
       --out "$dir/wm_eval_idm.json" --no-progress > "$dir/eval_idm.log" 2>&1 \
       || echo "wm eval $task idm failed (see $dir/eval_idm.log)" >&2
+  fi
+  # R's ceiling (SIM_REACH=1; about an hour a task): the simulator itself ranks the policy's candidates.
+  res=$dir/wm_eval_simulator_reach.json
+  if [ -n "${SIM_REACH:-}" ] && [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
+    tacbench wm eval --idm "$dir/idm" --predictor simulator --metrics reachability --horizon 8 \
+      --policy "$POLICY_ROOT/$task/$POLICY" --episodes "$EPS" --seeds 3 --out "$res" --no-progress \
+      > "$dir/eval_simulator_reach.log" 2>&1 || echo "wm eval $task simulator reachability failed" >&2
   fi
   [ -n "${IDM_ONLY:-}" ] && continue
   for m in $MODELS; do  # each model is evaluated as soon as it is trained
