@@ -244,6 +244,27 @@ def test_simulator_as_predictor_measures_the_ceiling_of_r(trained):
         WMEvalConfig(idm=idm, policy=pol, metrics=("reachability",), predictor="oracle")
 
 
+def test_progress_goal_moves_forward_along_the_expert_path():
+    """The sub-goal is the path's frame H past the nearest one, found only forward and within
+    the window, and capped at the path's last frame."""
+    from tacbench.worldmodels.reachability import ProgressGoal
+
+    path = np.stack([np.full((4, 4, 3), j / 20, np.float32) for j in range(20)])  # frame j reads j/20
+    goal = ProgressGoal(path, horizon=3, window=6)
+    frame = lambda v: np.full((4, 4, 3), v, np.float32)
+    assert goal(frame(0.0))[0, 0, 0] == pytest.approx(3 / 20) and goal.index == 0
+    assert goal(frame(5 / 20))[0, 0, 0] == pytest.approx(8 / 20) and goal.index == 5
+    assert np.array_equal(goal(frame(1 / 20)), path[8]) and goal.index == 5  # a slip does not pull it back
+    goal(frame(19 / 20))  # farther than the window: moves at most 6 frames
+    assert goal.index == 11
+    goal(frame(1.0)), goal(frame(1.0))
+    assert goal.index == 19 and np.array_equal(goal(frame(1.0)), path[19])  # capped at held success
+    goal.reset()
+    assert goal.index == 0
+    with pytest.raises(ValueError, match="expert's frames"):
+        ProgressGoal(path[0], horizon=3)
+
+
 def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
     """The planner executes the first action of the candidate whose predicted final frame is
     nearest the goal image (here a predictor that returns known frames)."""
@@ -292,6 +313,52 @@ def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
     planned_episode(env, 0, runner, goal, Predictor(), candidates=5, horizon=4, max_steps=2)
     assert [a[0] for a in env.actions] == [1.0, 1.0]  # candidate 3's first action, clipped to the space
     assert runner.calls == 2  # the runner is told each executed action (gripper hysteresis state)
+
+
+def test_planner_with_a_progress_goal_targets_the_frame_h_ahead():
+    """goal_frame="progress": the planner ranks by the expert's frame H past the current one,
+    not by its last frame (candidate i's imagined frame reads i/10, path frame j reads j/10)."""
+    from tacbench.worldmodels.reachability import planned_episode
+
+    class Runner:
+        def reset(self):
+            pass
+
+        def observe(self, obs):
+            pass
+
+        def sample_candidates(self, m):
+            c = np.zeros((m, 4, 7), np.float32)
+            c[:, 0, 0] = np.arange(m) / 10
+            return c
+
+        def executed(self, action):
+            pass
+
+    class Predictor:
+        size = (8, 8)
+
+        def __call__(self, env, obs, seqs):
+            return np.stack([np.full((8, 8, 3), i / 10, np.float32) for i in range(len(seqs))])
+
+    class Env:
+        action_space = type("S", (), {"low": -np.ones(7), "high": np.ones(7)})
+
+        def __init__(self):
+            self.actions = []
+
+        def reset(self, seed):
+            return {"rgb": np.zeros((8, 8, 3), np.uint8)}, {"success": False, "success_ever": False}
+
+        def step(self, a):
+            self.actions.append(a)
+            return {"rgb": np.zeros((8, 8, 3), np.uint8)}, 0.0, False, False, {"success": False, "success_ever": False}
+
+    path = np.stack([np.full((8, 8, 3), round(j / 10 * 255), np.uint8) for j in range(10)])
+    for goal, expect in ((path, 0.4), (path[-1], 0.9)):  # progress: frame 0 + H = 4; held success: 9
+        env = Env()
+        planned_episode(env, 0, Runner(), goal, Predictor(), candidates=10, horizon=4, max_steps=2)
+        assert [a[0] for a in env.actions] == pytest.approx([expect, expect])
 
 
 def test_wm_report_tables_3_to_5(tmp_path):

@@ -102,8 +102,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--clrs-goals", default=None,
                    help="comma-separated goal providers for CLRS: model (the world model), oracle (the "
                         "expert's true frames k steps ahead), random (default: model)")
-    p.add_argument("--goal-frame", default=None, choices=("held_success", "final"),
-                   help="reachability goal image: the expert's frame at held success (default) or its last frame")
+    p.add_argument("--goal-frame", default=None, choices=("held_success", "final", "progress"),
+                   help="reachability goal image: the expert's frame at held success (default), its last frame, "
+                        "or progress (the expert's frame H steps past the nearest one on its path)")
     p.add_argument("--predictor", default=None, choices=("model", "simulator"),
                    help="what ranks the reachability candidates: the world model (default) or the simulator "
                         "itself (R's ceiling for this policy; with --metrics reachability, --idm for the env "

@@ -53,7 +53,7 @@ from tacbench._io import atomic_write_text
 
 PROTOCOL = "tacbench-wm-v2"
 METRICS = ("fvd", "clrs", "reachability")
-GOAL_FRAMES = ("held_success", "final")  # the reachability goal image (WMEvalConfig.goal_frame)
+GOAL_FRAMES = ("held_success", "final", "progress")  # the reachability goal (WMEvalConfig.goal_frame)
 CLRS_GOALS = ("model", "oracle", "random")  # goal providers for CLRS (WMEvalConfig.clrs_goals)
 PREDICTORS = ("model", "simulator")  # final-frame predictors for reachability (WMEvalConfig.predictor)
 RANDOM_GOAL_SEEDS = (10_000, 10_001, 10_002)  # expert episodes of the random-goal pool: neither
@@ -82,7 +82,9 @@ class WMEvalConfig:
             ``simulator``.
         fvd_clips, clip_len: FVD windows from the held-out episodes (the literature uses 256 or
             more; fewer give a wide ``fvd_ci``).
-        goal_frame: the reachability goal image: ``"held_success"`` or ``"final"``.
+        goal_frame: the reachability goal image: ``"held_success"``, ``"final"``, or
+            ``"progress"`` (a sub-goal H steps ahead on the expert's path, moved along it:
+            :class:`~tacbench.worldmodels.reachability.ProgressGoal`; not the paper's protocol).
         clrs_goals: goal providers for CLRS: ``model`` (the world model: ``clrs``), ``oracle``
             (the true frames k steps ahead on the expert's rollout from the same seed, k the
             IDM's goal offset: ``clrs_oracle``) and ``random`` (frames of random steps of the

@@ -95,28 +95,70 @@ def expert_goal_image(env, env_seed: int, frame: str = "held_success") -> np.nda
     ``"held_success"`` (default) the frame at which success has held for the hold time, with the
     object still in the hand where the task ends that way; ``"final"`` the rollout's last frame,
     after the expert has let go and retreated (docs/worldmodels.md says why that is the worse
-    target)."""
+    target); ``"progress"`` the frames up to held success, (N, H, W, 3), for
+    :class:`ProgressGoal`."""
     if frame not in GOAL_FRAMES:
         raise ValueError(f"goal frame must be one of {GOAL_FRAMES}, got {frame!r}")
     frames, success, held = expert_rollout_held(env, env_seed)
     if not success or held is None:
         return None
+    if frame == "progress":
+        return np.stack([f["rgb"] for f in frames[:held + 1]])
     return frames[held if frame == "held_success" else -1]["rgb"]
+
+
+class ProgressGoal:
+    """A goal that moves along the expert's path (``goal_frame="progress"``; not the paper's
+    protocol, which ranks by the distance to one goal image): at every step, the expert's frame
+    ``horizon`` steps past the frame of its path nearest (MSE) the current camera frame, capped at
+    its frame at held success. The match only moves forward, at most ``window`` frames a step
+    (default 2 x horizon), so a slip does not pull the sub-goal back.
+
+    Why: a greedy H-step planner scoring candidates by their distance to the held-success frame
+    prefers not to approach at all on the doors, since along the expert's own successful path
+    that distance rises during the reach and grasp and falls only during the pull
+    (docs/worldmodels.md, RESULTS.md session g)."""
+
+    def __init__(self, frames: np.ndarray, horizon: int, window: int | None = None):
+        if frames.ndim != 4 or len(frames) < 1:
+            raise ValueError(f"expected the expert's frames (N, H, W, 3), got shape {frames.shape}")
+        self.frames, self.horizon = frames, int(horizon)
+        self.window = int(window) if window is not None else 2 * self.horizon
+        self.index = 0
+
+    def reset(self) -> None:
+        self.index = 0
+
+    def __call__(self, current: np.ndarray) -> np.ndarray:
+        """The sub-goal for the current frame (same size and scale as ``frames``)."""
+        hi = min(len(self.frames), self.index + self.window + 1)
+        err = ((self.frames[self.index:hi] - current[None]) ** 2).mean(axis=(1, 2, 3))
+        self.index += int(np.argmin(err))
+        return self.frames[min(self.index + self.horizon, len(self.frames) - 1)]
 
 
 def planned_episode(env, env_seed: int, runner, goal_image: np.ndarray | None, predict, candidates: int,
                     horizon: int, max_steps: int) -> dict[str, Any]:
     """One closed-loop episode: sample ``candidates`` sequences from the policy each step, keep
     the one whose predicted final frame is nearest the goal image, execute its first action.
+    A goal of several frames, (N, H, W, 3), is the expert's path for a :class:`ProgressGoal`.
     With ``predict=None`` (S_base) one sequence is sampled and its first action executed."""
     runner.reset()
-    target = None if goal_image is None else _to_unit(goal_image[None], predict.size if predict else None)[0]
+    size = predict.size if predict else None
+    target = path = None
+    if goal_image is not None and goal_image.ndim == 4:
+        path = ProgressGoal(_to_unit(goal_image, size), horizon)
+    elif goal_image is not None:
+        target = _to_unit(goal_image[None], size)[0]
 
     def act(obs, t):
+        nonlocal target
         runner.observe(obs)
         if predict is None:
             action = runner.sample_candidates(1)[0, 0]
         else:
+            if path is not None:
+                target = path(_to_unit(obs["rgb"][None], path.frames.shape[1:3])[0])
             seqs = runner.sample_candidates(candidates)[:, :horizon]
             finals = predict(env, obs, seqs)
             if finals.shape[1:3] != target.shape[:2]:
