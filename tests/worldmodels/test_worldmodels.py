@@ -401,6 +401,26 @@ def test_wm_report_tables_3_to_5(tmp_path):
     md = wm_report(split)[0]
     assert "| vt_concat | 300.0 | 50.0 | 1.50 | 10.0 | 25.0 | 40.0 | +20.0 (1/2 tasks) |" in md
     assert "| vt_concat | +20.0 ± 10.0 [-5, +45] (10 → 30) |" in md
+    # R with another goal, and R's ceiling (the simulator as W), are extra rows of Table 5 only.
+    extra = split / "extra"
+    extra.mkdir()
+    prog = json.loads(json.dumps(b))
+    prog["reachability"]["goal_frame"] = "progress"
+    sim = {**json.loads(json.dumps(b)), "model": "simulator", "checkpoint_step": None}
+    sim["reachability"]["gain"] = {"mean": -0.5, "std": 0.0, "per_seed": [-0.5], "ci95": None}
+    for name, r in (("p.json", prog), ("s.json", sim)):
+        (extra / name).write_text(json.dumps(r))
+    md = wm_report(split)[0]
+    assert "| vt_concat | 300.0 | 50.0 | 1.50 | 10.0 | 25.0 | 40.0 | +20.0 (1/2 tasks) |" in md  # unchanged
+    assert "| vt_concat, progress goal | +20.0 ± 10.0 [-5, +45] (10 → 30) | – |" in md
+    assert "| simulator as W (ceiling) | -50.0 ± 0.0 (10 → 30) | – |" in md
+    assert md.index("vt_concat, progress goal") < md.index("simulator as W")
+    assert "| simulator |" not in md and md.count("progress goal") == 1
+    (extra / "p2.json").write_text(json.dumps(prog))
+    with pytest.raises(ValueError, match="two results for vt_concat, progress goal"):
+        wm_report(split)
+    import shutil
+    shutil.rmtree(extra)
     (split / "c.json").write_text(json.dumps(a))  # FVD and CLRS twice
     with pytest.raises(ValueError, match="both measure clrs, fvd"):
         wm_report(split)

@@ -196,14 +196,25 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     tactile FD, CLRS, R, averaged over tasks), Table 4 (CLRS per task), Table 5 (R per task)."""
     results = load_results(paths, (WM_PROTOCOL,)) if results is None else results
     cells: dict[tuple[str, str], dict[str, Any]] = {}
+    extra: dict[tuple[str, str], dict[str, Any]] = {}  # Table 5's extra rows: R's ceiling, other goals
     for r in results:
         key = (r["model"], f"{r['task']} / {r['sensor']}")
+        goal = (r.get("reachability") or {}).get("goal_frame", "held_success")
+        if r["model"] == "simulator" or goal != "held_success":
+            label = "simulator as W (ceiling)" if r["model"] == "simulator" else r["model"]
+            label += "" if goal == "held_success" else f", {goal} goal"
+            if (label, key[1]) in extra:
+                raise ValueError(f"two results for {label} on {key[1]}: {extra[label, key[1]]['_path']} and "
+                                 f"{r['_path']}")
+            extra[label, key[1]] = r
+            continue
         cells[key] = _merge_wm(cells[key], r) if key in cells else r
-    # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows,
-    # the simulator's (`--predictor simulator`) only the ceiling row of Table 5.
+    # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows;
+    # the simulator's (`--predictor simulator`) and R with another goal than the paper's (v* at
+    # held success) only extra rows of Table 5.
     models = sorted({m for m, _ in cells if m not in ("idm", "simulator")},
                     key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
-    tasks = sorted({t for _, t in cells})
+    tasks = sorted({t for _, t in (*cells, *extra)})
 
     # Table 3 averages over the tasks that every model was evaluated on, so that its rows compare
     # like with like; the other tasks appear in Tables 4 and 5 only.
@@ -257,9 +268,10 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
         md += ["", title, "", "| model | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
         for m in models:
             md.append(f"| {m} | " + " | ".join(get(cells[m, t]) if (m, t) in cells else MISSING for t in tasks) + " |")
-        if title.startswith("Table 5") and any(m == "simulator" for m, _ in cells):  # R's ceiling
-            md.append("| simulator as W (ceiling) | " + " | ".join(
-                gain_cell(cells["simulator", t]) if ("simulator", t) in cells else MISSING for t in tasks) + " |")
+        if title.startswith("Table 5"):
+            for label in sorted({lb for lb, _ in extra}, key=lambda lb: (lb.startswith("simulator"), lb)):
+                md.append(f"| {label} | " + " | ".join(
+                    gain_cell(extra[label, t]) if (label, t) in extra else MISSING for t in tasks) + " |")
         if title.startswith("Table 4"):  # the IDM with the true and with random goals, where measured
             idm_first = sorted(cells.items(), key=lambda c: c[0][0] != "idm")  # the IDM's own result first
             for kind in ("oracle", "random"):
@@ -267,7 +279,7 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
                              and r.get(f"clrs_{kind}")), None) for t in tasks]
                 if any(row):
                     md.append(f"| IDM, {kind} goals | " + " | ".join(x or MISSING for x in row) + " |")
-    for (m, t), r in sorted(cells.items()):
+    for (m, t), r in sorted({**cells, **extra}.items()):
         rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r), r.get("fvd_real_floor"),
                      phantom("phantom_rate")(r), phantom("missed_rate")(r)])
     buf = io.StringIO()
