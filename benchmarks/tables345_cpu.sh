@@ -7,9 +7,10 @@
 # eval` over 3 seeds x EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval
 # and real-vs-real floor), tactile FD, the phantom-contact metric and CLRS. With POLICY_ROOT set, the reachability
 # gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal,
-# measured by a second evaluation into wm_eval_MODEL_reach.json (the report merges the two files);
-# SIM_REACH=1 also measures R with the simulator as the predictor (wm_eval_simulator_reach.json,
-# R's ceiling for that policy and planner; H = 8, the `cpu` world models' horizon).
+# measured by a second evaluation per goal in R_GOALS into wm_eval_MODEL_reach[_GOAL].json (the
+# report merges them); SIM_REACH=1 also measures R with the simulator as the predictor
+# (wm_eval_simulator_reach[_GOAL].json, R's ceiling for that policy and planner; H = 8, the `cpu`
+# world models' horizon).
 # Resumable: finished collections are reopened, trainings resume or return at once, evaluations
 # whose results file exists are skipped; rerun the same command in a later session to continue.
 # Usage: bash benchmarks/tables345_cpu.sh [OUT_DIR] [EPISODES_PER_SEED]
@@ -25,6 +26,9 @@ DEMOS=${DEMOS:-100}
 FVD_CLIPS=${FVD_CLIPS:-128}
 POLICY=${POLICY:-transformer}
 POLICY_ROOT=${POLICY_ROOT:-}
+# Goals for R: held_success (the paper's v*), progress (a sub-goal along the expert's path), final.
+R_GOALS=${R_GOALS:-"held_success progress"}
+goal_suffix() { [ "$1" = held_success ] || echo "_$1"; }
 export OMP_NUM_THREADS=1
 mkdir -p "$OUT"
 
@@ -42,12 +46,14 @@ for task in $TASKS; do
       || echo "wm eval $task idm failed (see $dir/eval_idm.log)" >&2
   fi
   # R's ceiling (SIM_REACH=1; about an hour a task): the simulator itself ranks the policy's candidates.
-  res=$dir/wm_eval_simulator_reach.json
-  if [ -n "${SIM_REACH:-}" ] && [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
-    tacbench wm eval --idm "$dir/idm" --predictor simulator --metrics reachability --horizon 8 \
-      --policy "$POLICY_ROOT/$task/$POLICY" --episodes "$EPS" --seeds 3 --out "$res" --no-progress \
-      > "$dir/eval_simulator_reach.log" 2>&1 || echo "wm eval $task simulator reachability failed" >&2
-  fi
+  for goal in $R_GOALS; do
+    res=$dir/wm_eval_simulator_reach$(goal_suffix "$goal").json
+    if [ -n "${SIM_REACH:-}" ] && [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
+      tacbench wm eval --idm "$dir/idm" --predictor simulator --metrics reachability --horizon 8 --goal-frame "$goal" \
+        --policy "$POLICY_ROOT/$task/$POLICY" --episodes "$EPS" --seeds 3 --out "$res" --no-progress \
+        > "${res%.json}.log" 2>&1 || echo "wm eval $task simulator reachability ($goal) failed" >&2
+    fi
+  done
   [ -n "${IDM_ONLY:-}" ] && continue
   for m in $MODELS; do  # each model is evaluated as soon as it is trained
     tacbench wm train --model "$m" --preset cpu --data "$dir/data" --out "$dir/$m" --device cpu --no-progress \
@@ -58,13 +64,15 @@ for task in $TASKS; do
         --seeds 3 --fvd-clips "$FVD_CLIPS" --out "$res" --no-progress > "$dir/eval_$m.log" 2>&1 \
         || echo "wm eval $task $m failed (see $dir/eval_$m.log)" >&2
     fi
-    # The reachability gain (the slowest metric) in its own file; the report merges the two.
-    res=$dir/wm_eval_${m}_reach.json
-    if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
-      tacbench wm eval --model "$dir/$m" --metrics reachability --policy "$POLICY_ROOT/$task/$POLICY" \
-        --episodes "$EPS" --seeds 3 --out "$res" --no-progress > "$dir/eval_${m}_reach.log" 2>&1 \
-        || echo "wm eval $task $m reachability failed (see $dir/eval_${m}_reach.log)" >&2
-    fi
+    # The reachability gain (the slowest metric) in its own file per goal; the report merges them.
+    for goal in $R_GOALS; do
+      res=$dir/wm_eval_${m}_reach$(goal_suffix "$goal").json
+      if [ -n "$POLICY_ROOT" ] && [ -d "$POLICY_ROOT/$task/$POLICY" ] && [ ! -f "$res" ]; then
+        tacbench wm eval --model "$dir/$m" --metrics reachability --policy "$POLICY_ROOT/$task/$POLICY" \
+          --goal-frame "$goal" --episodes "$EPS" --seeds 3 --out "$res" --no-progress > "${res%.json}.log" 2>&1 \
+          || echo "wm eval $task $m reachability ($goal) failed (see ${res%.json}.log)" >&2
+      fi
+    done
   done
 done
 shopt -s nullglob
