@@ -265,52 +265,60 @@ def test_progress_goal_moves_forward_along_the_expert_path():
         ProgressGoal(path[0], horizon=3)
 
 
-def test_model_predictor_ranks_candidates_by_their_final_frame(trained):
+class _Runner:
+    """A policy stand-in whose candidate i moves by i x ``step`` along x."""
+
+    def __init__(self, step: float = 1.0):
+        self.step, self.calls = step, 0
+
+    def reset(self):
+        pass
+
+    def observe(self, obs):
+        pass
+
+    def sample_candidates(self, m):
+        c = np.zeros((m, 4, 7), np.float32)
+        c[:, 0, 0] = np.arange(m) * self.step
+        return c
+
+    def executed(self, action):
+        self.calls += 1
+
+
+class _Predictor:
+    """Candidate i's imagined final frame reads i/10 everywhere."""
+
+    size = (8, 8)
+
+    def __call__(self, env, obs, seqs):
+        return np.stack([np.full((8, 8, 3), i / 10, np.float32) for i in range(len(seqs))])
+
+
+class _Env:
+    """Records the executed actions; every observation is a black 8x8 frame."""
+
+    action_space = type("S", (), {"low": -np.ones(7), "high": np.ones(7)})
+
+    def __init__(self):
+        self.actions = []
+
+    def reset(self, seed):
+        return {"rgb": np.zeros((8, 8, 3), np.uint8)}, {"success": False, "success_ever": False}
+
+    def step(self, a):
+        self.actions.append(a)
+        return {"rgb": np.zeros((8, 8, 3), np.uint8)}, 0.0, False, False, {"success": False, "success_ever": False}
+
+
+def test_model_predictor_ranks_candidates_by_their_final_frame():
     """The planner executes the first action of the candidate whose predicted final frame is
     nearest the goal image (here a predictor that returns known frames)."""
     from tacbench.worldmodels.reachability import planned_episode
 
-    class Runner:
-        def __init__(self):
-            self.calls = 0
-
-        def reset(self):
-            pass
-
-        def observe(self, obs):
-            pass
-
-        def sample_candidates(self, m):
-            c = np.zeros((m, 4, 7), np.float32)
-            c[:, 0, 0] = np.arange(m)  # candidate i moves by i along x
-            return c
-
-        def executed(self, action):
-            self.calls += 1
-
-    class Predictor:
-        size = (8, 8)
-
-        def __call__(self, env, obs, seqs):
-            return np.stack([np.full((8, 8, 3), i / 10, np.float32) for i in range(len(seqs))])
-
-    class Env:
-        action_space = type("S", (), {"low": -np.ones(7), "high": np.ones(7)})
-
-        def __init__(self):
-            self.actions = []
-
-        def reset(self, seed):
-            return {}, {"success": False, "success_ever": False}
-
-        def step(self, a):
-            self.actions.append(a)
-            return {}, 0.0, False, False, {"success": False, "success_ever": False}
-
-    env = Env()
+    env, runner = _Env(), _Runner()
     goal = np.full((8, 8, 3), int(0.3 * 255), np.uint8)  # nearest: candidate 3
-    runner = Runner()
-    planned_episode(env, 0, runner, goal, Predictor(), candidates=5, horizon=4, max_steps=2)
+    planned_episode(env, 0, runner, goal, _Predictor(), candidates=5, horizon=4, max_steps=2)
     assert [a[0] for a in env.actions] == [1.0, 1.0]  # candidate 3's first action, clipped to the space
     assert runner.calls == 2  # the runner is told each executed action (gripper hysteresis state)
 
@@ -320,44 +328,10 @@ def test_planner_with_a_progress_goal_targets_the_frame_h_ahead():
     not by its last frame (candidate i's imagined frame reads i/10, path frame j reads j/10)."""
     from tacbench.worldmodels.reachability import planned_episode
 
-    class Runner:
-        def reset(self):
-            pass
-
-        def observe(self, obs):
-            pass
-
-        def sample_candidates(self, m):
-            c = np.zeros((m, 4, 7), np.float32)
-            c[:, 0, 0] = np.arange(m) / 10
-            return c
-
-        def executed(self, action):
-            pass
-
-    class Predictor:
-        size = (8, 8)
-
-        def __call__(self, env, obs, seqs):
-            return np.stack([np.full((8, 8, 3), i / 10, np.float32) for i in range(len(seqs))])
-
-    class Env:
-        action_space = type("S", (), {"low": -np.ones(7), "high": np.ones(7)})
-
-        def __init__(self):
-            self.actions = []
-
-        def reset(self, seed):
-            return {"rgb": np.zeros((8, 8, 3), np.uint8)}, {"success": False, "success_ever": False}
-
-        def step(self, a):
-            self.actions.append(a)
-            return {"rgb": np.zeros((8, 8, 3), np.uint8)}, 0.0, False, False, {"success": False, "success_ever": False}
-
     path = np.stack([np.full((8, 8, 3), round(j / 10 * 255), np.uint8) for j in range(10)])
     for goal, expect in ((path, 0.4), (path[-1], 0.9)):  # progress: frame 0 + H = 4; held success: 9
-        env = Env()
-        planned_episode(env, 0, Runner(), goal, Predictor(), candidates=10, horizon=4, max_steps=2)
+        env = _Env()
+        planned_episode(env, 0, _Runner(0.1), goal, _Predictor(), candidates=10, horizon=4, max_steps=2)
         assert [a[0] for a in env.actions] == pytest.approx([expect, expect])
 
 
