@@ -259,8 +259,6 @@ def test_progress_goal_moves_forward_along_the_expert_path():
     assert goal.index == 11
     goal(frame(1.0)), goal(frame(1.0))
     assert goal.index == 19 and np.array_equal(goal(frame(1.0)), path[19])  # capped at held success
-    goal.reset()
-    assert goal.index == 0
     with pytest.raises(ValueError, match="expert's frames"):
         ProgressGoal(path[0], horizon=3)
 

@@ -115,8 +115,9 @@ class ProgressGoal:
     (default 2 x horizon), so a slip does not pull the sub-goal back.
 
     Why: a greedy H-step planner scoring candidates by their distance to the held-success frame
-    prefers not to approach at all on the doors, since along the expert's own successful path
-    that distance rises during the reach and grasp and falls only during the pull
+    can prefer not to approach, since along the expert's own successful path on the doors that
+    distance rises during the reach and grasp and falls only during the pull; with the
+    simulator as predictor it lowered the pulling door's success from 60% to 7%
     (docs/worldmodels.md, RESULTS.md session g)."""
 
     def __init__(self, frames: np.ndarray, horizon: int, window: int | None = None):
@@ -124,9 +125,6 @@ class ProgressGoal:
             raise ValueError(f"expected the expert's frames (N, H, W, 3), got shape {frames.shape}")
         self.frames, self.horizon = frames, int(horizon)
         self.window = int(window) if window is not None else 2 * self.horizon
-        self.index = 0
-
-    def reset(self) -> None:
         self.index = 0
 
     def __call__(self, current: np.ndarray) -> np.ndarray:
