@@ -72,6 +72,27 @@ class JobError(RuntimeError):
         self.outcome = outcome
 
 
+def machine_info() -> dict[str, Any]:
+    """The machine a figure came from: CPU model and family (Linux: ``/proc/cpuinfo``), cores
+    this process may use, and the platform; results files record it, since timings and even
+    trajectories differ between CPUs."""
+    import platform
+
+    model, family = platform.processor() or platform.machine(), None
+    with contextlib.suppress(OSError):
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            key, _, value = line.partition(":")
+            key, value = key.strip(), value.strip()
+            if key == "model name":
+                model = value
+            elif key == "cpu family":
+                family = int(value) if value.isdigit() else value
+            if key == "" and family is not None:
+                break
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": model, "cpu_family": family, "cores": cores, "platform": platform.platform()}
+
+
 def thread_env() -> dict[str, str]:
     """The thread variables a worker runs with: the user's where set, else 1."""
     return {k: os.environ.get(k, "1") for k in THREAD_VARS}

@@ -11,11 +11,13 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("zarr")
 pytest.importorskip("safetensors")
 
+from tacbench._protocol import fisher_exact, pooled_stats, wilson_interval
 from tacbench.evaluation.policy_eval import (
     CI_METHOD,
     PROTOCOL,
     EvalConfig,
     eval_env_seed,
+    eval_policy_seed,
     run,
     seed_stats,
     t_quantile_975,
@@ -87,6 +89,15 @@ def test_results_json_keys_and_ranges(evaluated, tiny_run):
     assert [(e["seed_index"], e["episode"]) for e in eps] == [(0, 0), (0, 1), (1, 0), (1, 1)]
     assert [e["env_seed"] for e in eps] == [eval_env_seed(s, i) for s in range(2) for i in range(2)]
     assert on_disk["train_seed_overlap"] == 0
+    # protocol v2: every episode has its own sampler seed, recorded; pooled counts with Wilson intervals
+    assert PROTOCOL == "tacbench-eval-v2"
+    assert [e["policy_seed"] for e in eps] == [eval_policy_seed(s, i) for s in range(2) for i in range(2)]
+    for key, ep_key in (("success_at_end", "success"), ("success_ever", "success_ever")):
+        pooled = on_disk[key]["pooled"]
+        assert pooled["episodes"] == 4 and pooled["successes"] == sum(e[ep_key] for e in eps)
+        assert pooled["wilson95"] == pytest.approx(wilson_interval(pooled["successes"], 4))
+    assert on_disk["threads"] == 1 and on_disk["machine"]["cores"] >= 1 and on_disk["machine"]["cpu"]
+    assert all("success" in e["final_info"] for e in eps)  # the task's metrics at the last step
     # one video per seed (the first episode), written as a non-empty mp4
     assert len(on_disk["videos"]) == 2 and [e["video"] is not None for e in eps] == [True, False, True, False]
     for v in on_disk["videos"]:
@@ -143,6 +154,55 @@ def test_seed_protocol_is_frozen_and_disjoint_from_collection():
     assert len(evals) == 150
     train = {derive_seed(b, j) for b in range(3) for j in range(500)}
     assert not evals & train
+
+
+def test_policy_seeds_differ_per_episode_and_from_the_env_seeds():
+    seeds = [eval_policy_seed(s, e) for s in range(3) for e in range(50)]
+    assert len(set(seeds)) == 150  # v1 reused the seed index for every episode of a seed
+    assert not set(seeds) & {eval_env_seed(s, e) for s in range(3) for e in range(50)}
+    assert eval_policy_seed(0, 0) == int(np.random.SeedSequence([0x5A3B1E, 0, 0]).generate_state(1, np.uint32)[0])
+    with pytest.raises(ValueError):
+        eval_policy_seed(-1, 0)
+
+
+def test_episodes_of_one_seed_draw_different_sampler_noise(tiny_run, tmp_path):
+    """Two episodes of a seed start from the same scene only by chance, so check the runner itself:
+    the evaluation builds it with the episode's policy seed, and different seeds give different
+    actions for the same observation."""
+    from tacbench.evaluation.policy_eval import _Worker
+
+    run_dir, _ = tiny_run
+    res = run(_cfg(run_dir, tmp_path / "v2.json", episodes=1, seeds=1))
+    spec = {"run": run_dir, "task": "stack_cube", "sensor": "flexitac", "env_options": res["env_options"],
+            "device": "cpu", "max_steps": 6, "fps": 20.0, "n_action_steps": 4, "corrupt": [], "video_dir": "",
+            "kind": "policy", "checkpoint": None, "threads": 1}
+    worker = _Worker(spec)
+    try:
+        obs, _ = worker.env.reset(seed=eval_env_seed(0, 0))
+        acts = []
+        for e in range(2):
+            runner = worker.runner(eval_policy_seed(0, e))
+            runner.reset()
+            acts.append(runner.act(obs))
+    finally:
+        worker.close()
+    assert not np.allclose(acts[0], acts[1])
+
+
+def test_wilson_and_fisher_known_values():
+    # Wilson score interval, 35 of 60 (textbook formula), and the edges
+    assert wilson_interval(35, 60) == pytest.approx([0.45728, 0.69936], abs=1e-4)
+    assert wilson_interval(0, 150)[0] == 0.0 and wilson_interval(150, 150)[1] == 1.0
+    assert wilson_interval(0, 150)[1] == pytest.approx(0.02497, abs=1e-4)
+    # Fisher's tea-tasting table (3 of 4 against 1 of 4): two-sided p = 34/70
+    assert fisher_exact(3, 4, 1, 4) == pytest.approx(34 / 70)
+    assert fisher_exact(19, 60, 7, 60) == pytest.approx(0.01378, abs=1e-4)  # the old-drive gears gap
+    assert fisher_exact(5, 10, 5, 10) == pytest.approx(1.0)
+    assert fisher_exact(10, 10, 0, 10) == pytest.approx(2 / 184756)
+    assert pooled_stats([True, False, False, True]) == {"successes": 2, "episodes": 4, "rate": 0.5,
+                                                         "wilson95": wilson_interval(2, 4)}
+    with pytest.raises(ValueError):
+        wilson_interval(3, 2)
 
 
 def test_seed_stats_t_interval():

@@ -137,3 +137,17 @@ def test_ablation_labels_name_only_modalities_the_data_had():
     assert _variant_label("transformer", cfg, ()) == "transformer (-vision, -touch)"
     assert _variant_label("transformer", TransformerConfig(), (("touch", "zero"),), ("touch", "proprio")) == \
         "transformer (touch=zero)"
+
+
+def test_v1_results_stay_readable_and_are_labelled(tmp_path):
+    from tacbench.evaluation.policy_eval import PROTOCOL_V1
+
+    old = _result("stack_cube", "cma", [0.5, 0.6, 0.7])
+    old["protocol"] = PROTOCOL_V1
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    (tmp_path / "new.json").write_text(json.dumps(_result("stack_cube", "transformer", [0.2, 0.2, 0.2])))
+    md, _ = report(tmp_path)
+    rows = {r[0]: r for r in _md_rows(md)}
+    header = _md_rows(md)[0]
+    assert rows["stack_cube"][header.index("cma")].endswith("(v1)")
+    assert not rows["stack_cube"][header.index("transformer")].endswith("(v1)")

@@ -95,7 +95,8 @@ class WindowDataset(torch.utils.data.Dataset):
 
     Each item: ``{"obs": {key: (To, ...) float32}, "action": (Ta, A) float32,
     "obs_is_pad": (To,) bool, "action_is_pad": (Ta,) bool, "episode": int, "t": int}``.
-    Images are served channel-first in [0, 1], maps as (To, 1, H, W), vectors as (To, D).
+    Images are served channel-first in [0, 1], maps as (To, 1, H, W) (C-channel maps (To, C, H, W)),
+    vectors as (To, D).
     """
 
     def __init__(self, cfg: DatasetConfig):
@@ -175,8 +176,8 @@ class WindowDataset(torch.utils.data.Dataset):
             shape = self._frame_shape(k)
             if kind == "image":
                 served = (shape[2], shape[0], shape[1])
-            elif kind == "map":
-                served = (1, *shape)
+            elif kind == "map":  # (H, W) -> (1, H, W); (H, W, C) channels -> (C, H, W)
+                served = (shape[2], shape[0], shape[1]) if len(shape) == 3 else (1, *shape)
             else:
                 served = (int(np.prod(shape, dtype=np.int64)),)
             obs[k] = Feature(k, served, "float32", kind, modality_of(k, f["source"], kind),
@@ -252,7 +253,8 @@ class WindowDataset(torch.utils.data.Dataset):
                 # (T, C, H, W) contiguous, not a channels-last view (see tacbench._torch)
                 x = torch.from_numpy(np.ascontiguousarray(x.transpose(0, 3, 1, 2))).float().div_(255.0)
             elif feat.kind == "map":
-                x = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[:, None]
+                x = x.transpose(0, 3, 1, 2) if x.ndim == 4 else x[:, None]
+                x = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
             else:
                 x = x.reshape(len(obs_idx), -1)
                 if self.cfg.normalize:

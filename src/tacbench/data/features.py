@@ -9,12 +9,13 @@ from typing import Any
 
 def kind_of(shape: tuple[int, ...] | list[int], dtype: str) -> str:
     """How a stored per-frame array is served: ``"image"`` for (H, W, C) uint8 with C in
-    {1, 3, 4}, ``"map"`` for a 2-D (H, W) array (e.g. a pressure map), ``"low_dim"`` for a
-    vector or scalar."""
+    {1, 3, 4}, ``"map"`` for a 2-D (H, W) array (e.g. a pressure map) or a float (H, W, C)
+    array of C channels (e.g. ``tactile_mode="force_field"``: normal, shear x, shear y per
+    taxel), ``"low_dim"`` for a vector or scalar."""
     shape = tuple(shape)
     if len(shape) == 3 and dtype == "uint8" and shape[-1] in (1, 3, 4):
         return "image"
-    if len(shape) == 2:
+    if len(shape) == 2 or (len(shape) == 3 and dtype != "uint8"):
         return "map"
     if len(shape) <= 1:
         return "low_dim"
@@ -39,7 +40,8 @@ class Feature:
         key: dataset key (``rgb``, ``tactile_left``, ``proprio``, ``action``...).
         shape: shape of one frame as served: images and maps channel-first (C, H, W); vectors (D,).
         dtype: served dtype (``float32``).
-        kind: ``image`` (uint8 in store, served in [0, 1]), ``map`` (served as (1, H, W)) or ``low_dim``.
+        kind: ``image`` (uint8 in store, served in [0, 1]), ``map`` (served as (1, H, W), or (C, H, W)
+            for a C-channel map stored as (H, W, C)) or ``low_dim``.
         modality: ``camera``, ``tactile``, ``state`` or ``action``.
         stored_shape: shape of one frame in the store (before resizing / channel-first).
         stored_dtype: dtype in the store.

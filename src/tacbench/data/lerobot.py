@@ -128,8 +128,8 @@ def _lerobot_stats(s: dict[str, Any], kind: str, dims: int) -> dict[str, Any]:
     if kind == "image":
         return {k: [[[v / 255.0]] for v in s[k]] for k in ("min", "max", "mean", "std")} | {"count": [s["count"]]}
     out = {k: list(s[k]) for k in ("min", "max", "mean", "std")}
-    if kind == "map":  # one statistic for the whole map, broadcast to its flattened entries
-        out = {k: v * dims for k, v in out.items()}
+    if kind == "map":  # one statistic (or one per channel) broadcast to the row-major flattened entries
+        out = {k: v * (dims // len(v)) for k, v in out.items()}
     return out | {"count": [s["count"]]}
 
 
@@ -178,7 +178,8 @@ def run(cfg: ExportConfig) -> dict[str, Any]:
         dims[k] = int(np.prod(feats[k]["shape"], dtype=np.int64)) or 1
         entry = {"dtype": "float32", "shape": [dims[k]], "names": None}
         if kinds[k] == "map":
-            entry["info"] = {"tacbench.shape": feats[k]["shape"], "tacbench.layout": "row-major (height, width)"}
+            entry["info"] = {"tacbench.shape": feats[k]["shape"],
+                             "tacbench.layout": "row-major (height, width[, channels])"}
         features["action" if k == "action" else _name(k, kinds[k])] = entry
     features["next.reward"] = {"dtype": "float32", "shape": [1], "names": None}
     features["next.success"] = {"dtype": "bool", "shape": [1], "names": None}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 
@@ -26,7 +27,8 @@ def config_from_args(args: argparse.Namespace):
     from tacbench.evaluation.policy_eval import EvalConfig
 
     over = {k: v for k, v in {"task": args.task, "sensor": args.sensor, "episodes": args.episodes,
-                              "seeds": args.seeds, "workers": args.workers, "max_steps": args.max_steps,
+                              "seeds": args.seeds, "workers": args.workers, "threads": args.threads,
+                              "max_steps": args.max_steps,
                               "video_episodes": args.video_episodes, "out": args.out,
                               "device": getattr(args, "device", None), "corrupt": getattr(args, "corrupt", None),
                               "n_action_steps": getattr(args, "n_action_steps", None),
@@ -48,17 +50,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from tacbench.evaluation.report import (
-        PROTOCOL,
+        PROTOCOLS,
         WM_PROTOCOL,
         load_results,
         report,
         wm_report,
     )
 
-    policy = load_results(args.results, (PROTOCOL,), strict=False)
+    policy = load_results(args.results, PROTOCOLS, strict=False)
     worldmodels = load_results(args.results, (WM_PROTOCOL,), strict=False)
     if not policy and not worldmodels:
-        load_results(args.results, (PROTOCOL, WM_PROTOCOL))  # raises the clear error
+        load_results(args.results, (*PROTOCOLS, WM_PROTOCOL))  # raises the clear error
     parts = [fn(args.results, res) for fn, res in ((report, policy), (wm_report, worldmodels)) if res]
     md = "\n".join(p[0] for p in parts)
     csv_text = "\n".join(p[1] for p in parts)
@@ -79,6 +81,7 @@ def add_eval_options(p: argparse.ArgumentParser, policy_options: bool = True) ->
     p.add_argument("--episodes", type=int, default=None, help="episodes per seed (default 50)")
     p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default 3)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default 1)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per worker process (default 1)")
     p.add_argument("--max-steps", type=int, default=None, help="steps per episode (default: the task's)")
     p.add_argument("--video-episodes", type=int, default=None, help="videos per seed (default 1; 0 for none)")
     p.add_argument("--out", default=None, help="results JSON (default: RUN/eval_<task>_<sensor>.json)")
@@ -99,8 +102,84 @@ def add_eval_options(p: argparse.ArgumentParser, policy_options: bool = True) ->
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
+def _table2_config(args: argparse.Namespace):
+    from tacbench.evaluation.table2 import Table2Config
+
+    split = lambda v: tuple(x for x in v.split(",") if x) if v else None
+    over = {k: v for k, v in {"runs": args.runs, "results": args.results, "tasks": split(args.tasks),
+                              "policies": split(args.policies), "inputs": split(args.inputs),
+                              "cells": split(getattr(args, "cells", None)),
+                              "demos": getattr(args, "demos", None), "episodes": getattr(args, "episodes", None),
+                              "seeds": getattr(args, "seeds", None), "steps": getattr(args, "steps", None),
+                              "max_steps": getattr(args, "max_steps", None), "workers": getattr(args, "workers", None),
+                              "threads": getattr(args, "threads", None), "backend": getattr(args, "backend", None),
+                              "ray_address": getattr(args, "ray_address", None)}.items() if v is not None}
+    return Table2Config(dry_run=getattr(args, "dry_run", False), progress=not getattr(args, "no_progress", False),
+                        **over)
+
+
+def _cmd_table2(args: argparse.Namespace) -> int:
+    from tacbench.evaluation import table2
+
+    if args.action == "report":
+        md = table2.report(args.results or table2.Table2Config.results)
+        if args.check:
+            text = Path(args.check).read_text()
+            if md not in text:
+                print(f"{args.check} does not hold the table that {args.results or 'the results'} give; "
+                      "regenerate it with `tacbench table2 report`", file=sys.stderr)
+                return 1
+            print(f"{args.check} holds the current table")
+            return 0
+        if args.out_md:
+            Path(args.out_md).write_text(md)
+        print(md, end="")
+        return 0
+    cfg = _table2_config(args)
+    if args.action == "status":
+        rows = table2.status(cfg)
+        for r in rows:
+            print(f"{r['state']:9s} {r['task']}/{r['cell']}")
+        print(f"{sum(r['state'] == 'done' for r in rows)}/{len(rows)} cells done")
+        return 0
+    res = table2.run(cfg)
+    print(json.dumps(res, indent=2))
+    return 1 if res["failed"] else 0
+
+
+def _add_table2(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("table2", help="the paper's Table 2: run the resumable queue of collections, trainings and "
+                                      "evaluations, show its state, or make the table from the committed files")
+    p.add_argument("action", choices=("run", "status", "report"))
+    p.add_argument("--runs", default=None, help="stores, checkpoints, logs (default runs/table2)")
+    p.add_argument("--results", default=None, help="the committed cell files (default benchmarks/results/table2)")
+    p.add_argument("--tasks", default=None, help="comma-separated tasks (default: the paper's 7 + stack_cube, "
+                                                 "object_search)")
+    p.add_argument("--policies", default=None, help="comma-separated architectures (default: all four)")
+    p.add_argument("--inputs", default=None,
+                   help="comma-separated cell inputs: tactile modes (image, summary, force_field) and/or notouch "
+                        "(default: the recipe's touch input and notouch)")
+    p.add_argument("--cells", default=None, help="only these cells, e.g. transformer_image,cma_notouch")
+    p.add_argument("--demos", type=int, default=None, help="demonstrations per store (default 200)")
+    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per seed (default 50)")
+    p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default 3)")
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the cpu preset's)")
+    p.add_argument("--max-steps", type=int, default=None, help="steps per evaluation episode (default: the task's)")
+    p.add_argument("--workers", type=int, default=None, help="jobs side by side (default 2)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per job (default 1)")
+    p.add_argument("--backend", choices=("process", "ray"), default=None, help="local processes (default) or Ray")
+    p.add_argument("--ray-address", default=None, help="Ray cluster ('auto': the running one; 'local')")
+    p.add_argument("--dry-run", action="store_true", help="list the jobs that would run")
+    p.add_argument("--check", default=None, metavar="FILE",
+                   help="report: exit 1 unless FILE (e.g. benchmarks/RESULTS.md) holds the table exactly")
+    p.add_argument("--out-md", default=None, help="report: also write the Markdown here")
+    p.add_argument("--no-progress", action="store_true", help="run: no line per finished job")
+    p.set_defaults(func=_cmd_table2)
+
+
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    """Add `eval` and `report` to the `tacbench` subcommands."""
+    """Add `eval`, `report` and `table2` to the `tacbench` subcommands."""
+    _add_table2(sub)
     p = sub.add_parser("eval", help="evaluate a trained policy in closed loop (fixed seed protocol)")
     add_eval_options(p)
     p.set_defaults(func=_cmd_eval)

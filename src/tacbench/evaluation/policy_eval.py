@@ -1,6 +1,6 @@
 """Closed-loop evaluation of a trained policy: ``run(EvalConfig)`` / ``tacbench eval``.
 
-Frozen seed protocol (``PROTOCOL = "tacbench-eval-v1"``), so results of different users are
+Frozen seed protocol (``PROTOCOL = "tacbench-eval-v2"``), so results of different users are
 comparable:
 
 * Evaluation seed ``s`` (``s = 0 .. seeds-1``), episode ``e`` (``e = 0 .. episodes-1``) resets
@@ -10,8 +10,12 @@ comparable:
   entropy has three words and a constant prefix, so the two streams are independent hashes
   and do not coincide except by a 2^-32 chance per pair. ``run`` additionally counts overlaps
   with the seeds of the run's training store (``train_seed_overlap`` in the results).
-* The policy's sampling seed (the DDIM initial noise, ``RunnerConfig.seed``) is the seed
-  index ``s``; the runner is reset (and its generator reseeded) at the start of every episode.
+* The policy's sampling seed (the DDIM initial noise, ``RunnerConfig.seed``) of episode ``e`` of
+  seed ``s`` is ``eval_policy_seed(s, e)`` (``SeedSequence([POLICY_SEED_ENTROPY, s, e])``), and
+  the runner is rebuilt with it at the start of the episode, so the episodes of a seed are
+  independent given the model. (Protocol v1, ``tacbench-eval-v1``, reseeded the sampler with
+  ``s`` at every episode: a seed's episodes shared one noise sequence and the per-seed rates
+  spread more than binomial noise allows. v1 files stay readable; reports label them.)
 * Every episode runs to ``max_steps`` (default: the task's episode length) or until the env
   terminates, truncates or becomes unstable; actions are clipped to the action space.
   ``success_at_end`` is ``info["success"]`` after the last step (false if the simulation became
@@ -19,17 +23,19 @@ comparable:
 * An episode is a pure function of (run, task, sensor, env options, s, e), so the results do
   not depend on the number of worker processes.
 
-Statistics: per-seed success rates r_1..r_n; the mean and the sample standard deviation
-(ddof=1; 0 for n=1) over seeds; the 95% confidence interval is the normal-approximation
-t-interval over the per-seed rates, mean +- t_{0.975, n-1} * std / sqrt(n), clipped to
-[0, 1] (``None`` for a single seed).
+Statistics, for ``success_at_end`` and ``success_ever``: per-seed success rates r_1..r_n; the
+mean and the sample standard deviation (ddof=1; 0 for n=1) over seeds; the 95% confidence
+interval over seeds is the normal-approximation t-interval over the per-seed rates, mean +-
+t_{0.975, n-1} * std / sqrt(n), clipped to [0, 1] (``None`` for a single seed); and, under
+``pooled``, the successes over all episodes with their Wilson 95% score interval.
 
 Episodes run in worker processes (``backend="process"``: spawned locally, as in collection)
 or as Ray tasks (``backend="ray"``: one episode per task on a running cluster, or a private
-one on 127.0.0.1 with ``ray_address="local"``), each with one BLAS and one torch thread.
-Results are gathered in job order, so both backends give the same results file (less the
-worker ids and the wall time). An episode that runs longer than ``episode_timeout_s`` stops the
-evaluation with an error naming it (nothing is counted for it).
+one on 127.0.0.1 with ``ray_address="local"``), each with one BLAS thread and ``threads`` torch
+threads (default 1: ``workers`` processes fill the cores). Results are gathered in job order,
+so both backends give the same results file (less the worker ids and the wall time). An episode
+that runs longer than ``episode_timeout_s`` stops the evaluation with an error naming it
+(nothing is counted for it). The results record the machine (``machine``: CPU model, cores).
 """
 
 from __future__ import annotations
@@ -49,13 +55,19 @@ from tacbench._protocol import (  # noqa: F401  (re-exported: the protocol of `t
     CI_METHOD,
     EVAL_SEED_ENTROPY,
     EVAL_SEED_RULE,
+    POLICY_SEED_RULE,
+    POOLED_CI_METHOD,
     eval_env_seed,
+    eval_policy_seed,
+    pooled_stats,
     seed_stats,
     t_quantile_975,
 )
-from tacbench.jobs import BACKENDS, JobError, open_pool, run_ordered
+from tacbench.jobs import BACKENDS, JobError, machine_info, open_pool, run_ordered
 
-PROTOCOL = "tacbench-eval-v1"
+PROTOCOL = "tacbench-eval-v2"
+PROTOCOL_V1 = "tacbench-eval-v1"  # sampler reseeded with the seed index at every episode (readable, labelled)
+PROTOCOLS = (PROTOCOL, PROTOCOL_V1)
 _CORRUPT_MODES = ("zero", "noise")
 @dataclass(frozen=True)
 class EvalConfig:
@@ -64,8 +76,11 @@ class EvalConfig:
         task: task to evaluate on (default: the task of the run's training data).
         sensor: tactile sensor (default: the run's training data's).
         episodes: episodes per evaluation seed (the paper: 50).
-        seeds: evaluation seeds (the paper: 3); seed s is the policy's sampling seed.
+        seeds: evaluation seeds (the paper: 3); episode e of seed s samples the policy with
+            ``eval_policy_seed(s, e)``.
         workers: worker processes (spawned; one BLAS thread each).
+        threads: torch intra-op threads per worker (default 1: ``workers`` processes already
+            fill the cores; more threads beside another job oversubscribe them).
         max_steps: control steps per episode (default: the task's episode length); the env's
             time limit is set to it, so it may also exceed the task's.
         video_episodes: episodes per seed (the first ones) written as videos (camera +
@@ -96,6 +111,7 @@ class EvalConfig:
     episodes: int = 50
     seeds: int = 3
     workers: int = 1
+    threads: int = 1
     max_steps: int | None = None
     video_episodes: int = 1
     out: str | None = None
@@ -112,7 +128,7 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if not self.run:
             raise ValueError("EvalConfig.run (a training run directory) must be given")
-        for name in ("episodes", "seeds", "workers"):
+        for name in ("episodes", "seeds", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"EvalConfig.{name} must be at least 1, got {getattr(self, name)}")
         if self.max_steps is not None and self.max_steps < 1:
@@ -260,7 +276,7 @@ class _Worker:
 
         from tacbench.envs import make
 
-        torch.set_num_threads(1)
+        torch.set_num_threads(int(spec.get("threads", 1)))
         self.spec = spec
         if spec["kind"] == "rl":
             from tacbench.rl.ppo import PPOAgent
@@ -274,19 +290,34 @@ class _Worker:
         options = {**dict(_tuple_options(spec["env_options"])), "max_episode_steps": spec["max_steps"]}
         self.env = make(spec["task"], sensor=spec["sensor"], **options)
 
-    def runner(self, s: int):
-        """The acting object of evaluation seed ``s``: ``reset()``, ``act(obs)``."""
+    def runner(self, seed: int):
+        """The acting object of an episode whose policy sampling seed is ``seed``: ``reset()``,
+        ``act(obs)``."""
         if self.spec["kind"] == "rl":
             return self.agent  # deterministic: the Gaussian's mean
         from tacbench.policies.runner import PolicyRunner, RunnerConfig
 
         spec = self.spec
         return PolicyRunner(self.policy, self.info["spec"], self.info["normalizer"],
-                            RunnerConfig(n_action_steps=spec["n_action_steps"], seed=s,
+                            RunnerConfig(n_action_steps=spec["n_action_steps"], seed=seed,
                                          corrupt=tuple(tuple(p) for p in spec["corrupt"]), device=spec["device"]))
 
     def close(self) -> None:
         self.env.close()
+
+
+def _scalars(info: dict[str, Any]) -> dict[str, Any]:
+    """The scalar entries of the last step's ``info`` (the task's metrics, e.g. ball sorting's
+    ``n_sorted``), as JSON numbers and booleans."""
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if isinstance(v, (bool, np.bool_)):
+            out[k] = bool(v)
+        elif isinstance(v, (int, np.integer)):
+            out[k] = int(v)
+        elif isinstance(v, (float, np.floating)) and np.isfinite(v):
+            out[k] = float(v)
+    return out
 
 
 def _episode(worker: _Worker, job: tuple[int, int, bool]) -> dict[str, Any]:
@@ -295,7 +326,8 @@ def _episode(worker: _Worker, job: tuple[int, int, bool]) -> dict[str, Any]:
 
     s, e, record = job
     spec, env = worker.spec, worker.env
-    runner = worker.runner(s)
+    policy_seed = eval_policy_seed(s, e)
+    runner = worker.runner(policy_seed)
     seed = eval_env_seed(s, e)
     obs, inf = env.reset(seed=seed)
     runner.reset()
@@ -315,9 +347,11 @@ def _episode(worker: _Worker, job: tuple[int, int, bool]) -> dict[str, Any]:
         unstable = bool(inf.get("sim_unstable", False))
         if terminated or truncated or unstable:
             break
-    ep = {"seed_index": s, "episode": e, "env_seed": seed, "success": bool(inf["success"]) and not unstable,
-          "success_ever": bool(inf["success_ever"]), "sim_unstable": unstable, "steps": steps, "return": total,
-          "video": None, "worker": os.getpid()}
+    ep = {"seed_index": s, "episode": e, "env_seed": seed,
+          "policy_seed": policy_seed if spec["kind"] == "policy" else None,
+          "success": bool(inf["success"]) and not unstable, "success_ever": bool(inf["success_ever"]),
+          "sim_unstable": unstable, "steps": steps, "return": total, "final_info": _scalars(inf), "video": None,
+          "worker": os.getpid()}
     if record:
         path = Path(spec["video_dir"]) / f"seed{s}_ep{e:03d}.mp4"
         ep["video"] = str(write_video(frames, path, fps=spec["fps"]))
@@ -338,6 +372,13 @@ def _failure(job: tuple[int, int, bool], outcome, timeout: float | None) -> str:
 # The driver
 
 
+def _stats(by_seed: list[list[dict[str, Any]]], key: str) -> dict[str, Any]:
+    """Per-seed rates with their t-interval, and the pooled episodes with their Wilson interval."""
+    stats = seed_stats([float(np.mean([ep[key] for ep in eps])) for eps in by_seed])
+    stats["pooled"] = pooled_stats([bool(ep[key]) for eps in by_seed for ep in eps])
+    return stats
+
+
 def run(cfg: EvalConfig) -> dict[str, Any]:
     """Evaluate the policy of ``cfg.run``; writes and returns the results (see the module
     docstring for the protocol and the statistics)."""
@@ -350,6 +391,7 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     spec = {k: res[k] for k in ("run", "task", "sensor", "env_options", "device", "max_steps", "fps",
                                  "n_action_steps", "corrupt", "video_dir", "kind")}
     spec["checkpoint"] = cfg.checkpoint
+    spec["threads"] = cfg.threads
     jobs = [(s, e, e < cfg.video_episodes) for s in range(cfg.seeds) for e in range(cfg.episodes)]
     t0 = time.perf_counter()
     episodes: list[dict[str, Any]] = []
@@ -374,15 +416,17 @@ def run(cfg: EvalConfig) -> dict[str, Any]:
     results = {
         "protocol": PROTOCOL,
         "seed_rule": EVAL_SEED_RULE,
-        "policy_seed_rule": ("RunnerConfig.seed = seed_index, reseeded at every episode" if res["kind"] == "policy"
+        "policy_seed_rule": (POLICY_SEED_RULE if res["kind"] == "policy"
                              else "none: the PPO policy acts with its Gaussian's mean"),
         "ci_method": CI_METHOD,
+        "pooled_ci_method": POOLED_CI_METHOD,
         "task": res["task"], "sensor": res["sensor"], "policy": res["policy"], "label": res["label"],
         "run": res["run"], "checkpoint_step": res["checkpoint_step"], "env_options": res["env_options"],
         "corrupt": res["corrupt"], "n_action_steps": res["n_action_steps"], "max_steps": res["max_steps"],
-        "episodes_per_seed": cfg.episodes, "seeds": cfg.seeds, "workers": cfg.workers, "backend": cfg.backend,
-        "success_at_end": seed_stats([float(np.mean([ep["success"] for ep in eps])) for eps in by_seed]),
-        "success_ever": seed_stats([float(np.mean([ep["success_ever"] for ep in eps])) for eps in by_seed]),
+        "episodes_per_seed": cfg.episodes, "seeds": cfg.seeds, "workers": cfg.workers, "threads": cfg.threads,
+        "backend": cfg.backend, "machine": machine_info(),
+        "success_at_end": _stats(by_seed, "success"),
+        "success_ever": _stats(by_seed, "success_ever"),
         "mean_episode_length": float(np.mean([ep["steps"] for ep in episodes])),
         "mean_return": float(np.mean([ep["return"] for ep in episodes])),
         "train_seed_overlap": sum(ep["env_seed"] in train_seeds for ep in episodes),

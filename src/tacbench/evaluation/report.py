@@ -15,10 +15,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from tacbench.evaluation.policy_eval import PROTOCOL
+from tacbench.evaluation.policy_eval import PROTOCOL, PROTOCOLS
 from tacbench.worldmodels.protocol import PROTOCOL as WM_PROTOCOL
 
-_KNOWN = (PROTOCOL, WM_PROTOCOL)
+_KNOWN = (*PROTOCOLS, WM_PROTOCOL)
 WM_ORDER = ("visual_only", "vt_concat", "vt_crossattn")
 
 TASK_CATEGORIES: dict[str, list[str]] = {
@@ -55,7 +55,7 @@ def _files(paths: str | Path | Iterable[str | Path]) -> list[Path]:
     return files
 
 
-def load_results(paths: str | Path | Iterable[str | Path], protocols: tuple[str, ...] = (PROTOCOL,),
+def load_results(paths: str | Path | Iterable[str | Path], protocols: tuple[str, ...] = PROTOCOLS,
                  strict: bool = True) -> list[dict[str, Any]]:
     """Results of ``protocols`` from JSON files and directories (searched recursively; other
     JSON files are skipped in directories and, with ``strict``, refused when named)."""
@@ -115,7 +115,9 @@ def _cell(r: dict[str, Any] | None) -> str:
         return MISSING
     s = r["success_at_end"]
     ci = s.get("ci95")
-    return f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" + (f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]" if ci else "")
+    v1 = " (v1)" if r.get("protocol") != PROTOCOL else ""  # the sampler reseeded alike at every episode
+    return (f"{100 * s['mean']:.1f} ± {100 * s['std']:.1f}" + (f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]" if ci else "")
+            + v1)
 
 
 def report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
@@ -127,7 +129,8 @@ def report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any
     n_eps = sorted({r["episodes_per_seed"] for r in results})
     caption = ("Success rate at episode end, % (mean ± std over "
                f"{'/'.join(map(str, n_seeds))} seeds x {'/'.join(map(str, n_eps))} episodes, [95% t-interval over "
-               f"seeds]; {PROTOCOL}).")
+               f"seeds]; {PROTOCOL}; cells marked (v1) under {PROTOCOLS[1]}, whose episodes of a seed shared "
+               "one sampler noise sequence).")
     md = [caption, "",
           "| task | " + " | ".join(archs) + " |", "|---|" + "---|" * len(archs)]
     current = None

@@ -9,12 +9,7 @@ import argparse
 import dataclasses
 import json
 
-
-def _size(text: str) -> tuple[int, int]:
-    h, sep, w = text.lower().partition("x")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 32x32, got {text!r}")
-    return int(h), int(w)
+from tacbench._cliargs import NOT_GIVEN, THREADS_HELP, size, threads
 
 
 def config_from_args(args: argparse.Namespace):
@@ -27,6 +22,8 @@ def config_from_args(args: argparse.Namespace):
                               "camera_size": args.camera_size, "tactile_size": args.tactile_size}.items()
             if v is not None}
     over["progress"] = not args.no_progress
+    if args.threads is not NOT_GIVEN:
+        over["threads"] = args.threads
     pc = cfg.policy_cfg
     pol = {}
     if args.modalities:
@@ -67,8 +64,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="seed (weights, batch order, noise); default 0")
     p.add_argument("--device", default=None, help="auto (default), cpu or cuda[:i]")
     p.add_argument("--workers", type=int, default=None, help="DataLoader worker processes")
-    p.add_argument("--camera-size", type=_size, default=None, metavar="HxW", help="camera training resolution")
-    p.add_argument("--tactile-size", type=_size, default=None, metavar="HxW",
+    p.add_argument("--threads", type=threads, default=NOT_GIVEN, help=THREADS_HELP)
+    p.add_argument("--camera-size", type=size, default=None, metavar="HxW", help="camera training resolution")
+    p.add_argument("--tactile-size", type=size, default=None, metavar="HxW",
                    help="optical tactile training resolution")
     p.add_argument("--modalities", default=None,
                    help="comma-separated streams to use (ablation), e.g. vision,proprio; default all")

@@ -10,7 +10,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -86,10 +88,11 @@ class ResNetEncoder(nn.Module):
 
 
 class MapEncoder(nn.Module):
-    """Small conv encoder for pressure maps (N, 1, H, W) (e.g. FlexiTac 16x16 taxels), normalised
-    by the dataset statistics of the key (one scale and offset, stored as buffers)."""
+    """Small conv encoder for pressure maps (N, 1, H, W) (e.g. FlexiTac 16x16 taxels) or
+    C-channel maps (N, C, H, W) (e.g. force fields), normalised by the dataset statistics of the
+    key (one scale and offset, or one per channel, stored as buffers)."""
 
-    def __init__(self, in_channels: int, cfg: EncoderConfig, scale: float = 1.0, offset: float = 0.0,
+    def __init__(self, in_channels: int, cfg: EncoderConfig, scale: Any = 1.0, offset: Any = 0.0,
                  tokens: bool = True):
         super().__init__()
         c = cfg.map_channels
@@ -101,8 +104,11 @@ class MapEncoder(nn.Module):
         self.token_grid = cfg.token_grid if tokens else 0
         self.token_proj = nn.Conv2d(2 * c, cfg.d, 1) if self.token_grid else None
         self.proj = nn.Linear(2 * c, cfg.d) if embed_needed(tokens, cfg) else None
-        self.register_buffer("scale", torch.tensor(float(scale)))
-        self.register_buffer("offset", torch.tensor(float(offset)))
+        # A scalar for one channel (the layout of every pressure-map checkpoint), (C, 1, 1) per channel.
+        per_channel = np.ndim(scale) > 0
+        shape = (-1, 1, 1) if per_channel else ()
+        self.register_buffer("scale", torch.as_tensor(np.asarray(scale, np.float32)).reshape(shape))
+        self.register_buffer("offset", torch.as_tensor(np.asarray(offset, np.float32)).reshape(shape))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         f = self.net(dense(x) * self.scale + self.offset)
@@ -138,11 +144,15 @@ def embed_needed(tokens: bool, cfg: EncoderConfig, embed: bool = True) -> bool:
     return embed or (tokens and not cfg.token_grid)
 
 
-def _map_affine(normalizer: Normalizer | None, key: str) -> tuple[float, float]:
+def _map_affine(normalizer: Normalizer | None, key: str) -> tuple[Any, Any]:
+    """The map's normalisation: one (scale, offset) for a one-channel map, per-channel arrays
+    for a C-channel map (its statistics are per channel)."""
     if normalizer is None or key not in normalizer.stats:
         return 1.0, 0.0
-    scale, offset = normalizer.scale_offset(key)
-    return float(scale.reshape(-1)[0]), float(offset.reshape(-1)[0])
+    scale, offset = (np.asarray(v, np.float32).reshape(-1) for v in normalizer.scale_offset(key))
+    if scale.size == 1:
+        return float(scale[0]), float(offset[0])
+    return scale, offset
 
 
 def modality_keys(spec: FeatureSpec) -> dict[str, list[str]]:

@@ -13,7 +13,7 @@ from tacbench.policies.registry import get_policy
 # Fields that may change when a run is resumed (they do not change what is computed, or, for
 # `steps`, extend the run: the cosine schedule is stretched to the new length).
 RESUMABLE = {"steps", "stop_at", "progress", "num_workers", "device", "checkpoint_every", "log_every", "out",
-             "n_action_steps"}
+             "n_action_steps", "threads"}
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,10 @@ class TrainConfig:
         episodes: store episode positions to train on (None: all successful ones).
         num_workers: DataLoader worker processes.
         device: ``auto`` (CUDA when available), ``cpu`` or ``cuda[:i]``.
+        threads: torch intra-op threads of this process (default 1: on CPU, run one job per core
+            side by side rather than one job with several threads; a small policy gains little
+            from a second thread and loses up to 7.6x beside another job,
+            benchmarks/bench_threads.py). ``None``: torch's default (one per core).
         checkpoint_every: steps between checkpoints (and one at the end).
         log_every: steps between loss.csv rows.
         progress: show a tqdm bar with the loss and steps/s.
@@ -71,6 +75,7 @@ class TrainConfig:
     episodes: tuple[int, ...] | None = None
     num_workers: int = 0
     device: str = "auto"
+    threads: int | None = 1
     checkpoint_every: int = 500
     log_every: int = 10
     progress: bool = True

@@ -88,7 +88,8 @@ def binary_with_hysteresis(values: np.ndarray, state: bool | None, low: float, h
 
 def frame_to_tensor(spec: FeatureSpec, normalizer: Normalizer, key: str, x: np.ndarray) -> np.ndarray:
     """One env observation of ``key`` as the dataset serves it: images (C, H, W) float32 in
-    [0, 1] at the spec's resolution, maps (1, H, W), vectors (D,) normalised."""
+    [0, 1] at the spec's resolution, maps (1, H, W) (C-channel maps (C, H, W)), vectors (D,)
+    normalised."""
     feat = spec.obs[key]
     x = np.asarray(x)
     if feat.kind == "image":
@@ -97,9 +98,9 @@ def frame_to_tensor(spec: FeatureSpec, normalizer: Normalizer, key: str, x: np.n
         return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32) / 255.0
     if feat.kind == "map":
         x = x.astype(np.float32)
-        if x.shape != tuple(feat.shape[1:]):
+        if x.shape[:2] != tuple(feat.shape[1:]):
             x = resize_frames(x[None], tuple(feat.shape[1:]))[0]
-        return x[None]
+        return np.ascontiguousarray(x.transpose(2, 0, 1)) if x.ndim == 3 else x[None]
     return normalizer.normalize(key, x.reshape(-1).astype(np.float32)).astype(np.float32)
 
 

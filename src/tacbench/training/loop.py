@@ -14,7 +14,8 @@ over ranks, and only rank 0 writes the run directory.
 
 A run directory holds ``config.json`` (the trainer's ``info``, with the training configuration
 under ``"train"``), ``loss.csv`` (step, loss, lr, grad_norm, steps_per_s), ``loss.png`` (when
-matplotlib is installed) and the checkpoints of :mod:`tacbench.training.checkpoint`
+matplotlib is installed), ``sessions.jsonl`` (one line per training session: the steps it ran,
+wall time, steps/s, torch threads, device and machine) and the checkpoints of :mod:`tacbench.training.checkpoint`
 (``model.safetensors``, ``ema.safetensors``, ``state.pt``).
 """
 
@@ -46,6 +47,7 @@ from tacbench.training.checkpoint import (
 torch = require("torch", "training")
 
 CONFIG_FILE = "config.json"
+SESSIONS_FILE = "sessions.jsonl"
 BETAS = (0.95, 0.999)
 LOG_FIELDS = ("step", "loss", "lr", "grad_norm", "steps_per_s")
 
@@ -89,6 +91,18 @@ def setup(device: str, batch_size: int) -> Setup:
     if dev.type == "cuda" and world > 1:
         torch.cuda.set_device(dev)
     return Setup(rank, world, local, dev)
+
+
+def set_threads(threads: int | None) -> int:
+    """Set torch's intra-op thread count (``None``: leave torch's default, which is one thread
+    per core and oversubscribes the cores when another job runs beside it: on 2 cores a
+    cpu-preset step took 1,320 ms with 2 threads beside another job against 173 ms with 1,
+    benchmarks/bench_threads.py). Returns the count in force."""
+    if threads is not None:
+        if threads < 1:
+            raise ValueError(f"threads must be >= 1 or None, got {threads}")
+        torch.set_num_threads(int(threads))
+    return torch.get_num_threads()
 
 
 def lr_factor(step: int, warmup: int, total: int) -> float:
@@ -211,7 +225,7 @@ def fit(cfg, env: Setup, model: torch.nn.Module, loss_module: torch.nn.Module, d
 
     ``cfg`` is the trainer's frozen config; ``fit`` reads its optimisation and bookkeeping
     fields (steps, stop_at, batch_size, lr, weight_decay, warmup_steps, ema_decay, grad_clip,
-    seed, checkpoint_every, log_every, num_workers, progress, out). ``loss_module(batch,
+    seed, checkpoint_every, log_every, num_workers, progress, out, threads). ``loss_module(batch,
     generator, shard)`` returns the scalar loss of a batch (``shard``: (rank, world), so a loss
     that draws noise can draw it for the global batch); it wraps ``model``, whose weights (and
     an EMA copy) are checkpointed. ``info`` is written as ``config.json`` (``info["train"]``
@@ -221,6 +235,7 @@ def fit(cfg, env: Setup, model: torch.nn.Module, loss_module: torch.nn.Module, d
         raise ValueError(f"steps must be >= 1, got {cfg.steps}")
     stop = cfg.steps if cfg.stop_at is None else min(cfg.stop_at, cfg.steps)
     run_dir, device = Path(cfg.out), env.device
+    threads = set_threads(getattr(cfg, "threads", None))
     ema = copy.deepcopy(model).requires_grad_(False).eval()
     params = list(model.parameters()) if params is None else params
     if not params:
@@ -297,8 +312,18 @@ def fit(cfg, env: Setup, model: torch.nn.Module, loss_module: torch.nn.Module, d
     if env.world > 1:
         dist.barrier()  # the checkpoint is written before any rank returns
     wall = time.perf_counter() - t0
+    rate = (step - start) / wall if wall > 0 and step > start else None
+    if env.lead and step > start:
+        from tacbench.jobs import machine_info
+
+        session = {"start_step": start, "step": step, "wall_s": wall, "steps_per_s": rate, "torch_threads": threads,
+                   "thread_env": {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
+                   "device": str(device), "world_size": env.world, "torch": torch.__version__,
+                   "machine": machine_info()}
+        with (run_dir / SESSIONS_FILE).open("a") as f:
+            f.write(json.dumps(session) + "\n")
     return {"run": str(run_dir), "start_step": start, "step": step,
             "loss_first": rows[0]["loss"] if rows else None, "loss_last": rows[-1]["loss"] if rows else None,
-            "steps_per_s": (step - start) / wall if wall > 0 and step > start else None, "wall_s": wall,
+            "steps_per_s": rate, "wall_s": wall, "torch_threads": threads,
             "device": str(device), "plot": plotted, "world_size": env.world, "rank": env.rank,
             "parameters": sum(p.numel() for p in model.parameters())}

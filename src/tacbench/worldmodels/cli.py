@@ -7,12 +7,7 @@ import argparse
 import dataclasses
 import json
 
-
-def _size(text: str) -> tuple[int, int]:
-    h, sep, w = text.lower().partition("x")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 32x32, got {text!r}")
-    return int(h), int(w)
+from tacbench._cliargs import NOT_GIVEN, THREADS_HELP, size, threads
 
 
 def train_config_from_args(args: argparse.Namespace):
@@ -22,6 +17,8 @@ def train_config_from_args(args: argparse.Namespace):
     over = {k: v for k, v in {"steps": args.steps, "batch_size": args.batch_size, "seed": args.seed,
                               "device": args.device, "camera_size": args.camera_size,
                               "tactile_size": args.tactile_size}.items() if v is not None}
+    if args.threads is not NOT_GIVEN:
+        over["threads"] = args.threads
     return dataclasses.replace(cfg, progress=not args.no_progress, **over)
 
 
@@ -79,8 +76,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--seed", type=int, default=None, help="seed (weights, batch order, split); default 0")
     p.add_argument("--device", default=None, help="auto (default), cpu or cuda[:i]")
-    p.add_argument("--camera-size", type=_size, default=None, metavar="HxW")
-    p.add_argument("--tactile-size", type=_size, default=None, metavar="HxW")
+    p.add_argument("--camera-size", type=size, default=None, metavar="HxW")
+    p.add_argument("--tactile-size", type=size, default=None, metavar="HxW")
+    p.add_argument("--threads", type=threads, default=NOT_GIVEN, help=THREADS_HELP)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_train, command="wm train")
 

@@ -37,7 +37,8 @@ from tacbench.worldmodels.models import (
 )
 
 torch = require("torch", "world-model training")
-_RESUMABLE = {"steps", "stop_at", "progress", "num_workers", "device", "checkpoint_every", "log_every", "out"}
+_RESUMABLE = {"steps", "stop_at", "progress", "num_workers", "device", "checkpoint_every", "log_every", "out",
+              "threads"}
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,8 @@ class WMTrainConfig:
             images (16x16 pressure maps are kept).
         val_fraction: episodes held out (seeded by ``seed``).
         checkpoint_every, log_every, num_workers, device, progress: bookkeeping.
+        threads: torch intra-op threads (default 1, as ``TrainConfig.threads``; None: torch's
+            default of one per core).
     """
 
     model: str = "vt_crossattn"
@@ -78,6 +81,7 @@ class WMTrainConfig:
     log_every: int = 10
     num_workers: int = 0
     device: str = "auto"
+    threads: int | None = 1
     progress: bool = True
 
     def __post_init__(self) -> None:

@@ -1,0 +1,113 @@
+"""`tacbench table2`: the resumable queue (collect -> train -> eval -> committed files), its state,
+and the table made from the committed files (which RESULTS.md and the README must show exactly)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("zarr")
+
+from tacbench.evaluation import table2
+from tacbench.evaluation.table2 import Cell, Table2Config
+
+REPO = Path(__file__).resolve().parents[2]
+COMMITTED = REPO / "benchmarks" / "results" / "table2"
+
+
+def _tiny(tmp_path, **kw) -> Table2Config:
+    base = dict(runs=str(tmp_path / "runs"), results=str(tmp_path / "results"), tasks=("stack_cube",),
+                policies=("transformer",), inputs=("image", "notouch"), demos=1, steps=3, episodes=1, seeds=2,
+                max_steps=8, workers=2, progress=False)
+    return Table2Config(**{**base, **kw})
+
+
+@pytest.fixture(scope="module")
+def tiny_table(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("table2")
+    cfg = _tiny(tmp)
+    return cfg, table2.run(cfg)
+
+
+def test_the_queue_fills_every_cell_and_writes_the_committed_files(tiny_table):
+    cfg, res = tiny_table
+    assert res["failed"] == [] and res["done_after"] == 2 and res["done_before"] == 0
+    assert res["finished"][0] == "collect stack_cube/data_image"  # the store before its trainings
+    for name in ("transformer_image", "transformer_notouch"):
+        d = Path(cfg.results) / "stack_cube" / name
+        ev = json.loads((d / "eval.json").read_text())
+        assert ev["protocol"] == "tacbench-eval-v2" and ev["episodes_per_seed"] == 1 and ev["seeds"] == 2
+        assert "videos" not in ev and all("video" not in e for e in ev["episodes"])
+        train = json.loads((d / "config.json").read_text())["train"]
+        assert train["steps"] == 3 and train["threads"] == 1 and train["preset"] == "cpu"
+        assert train["data"].endswith("stack_cube/data_image")  # notouch trains on the recipe's store too
+        session = json.loads((d / "sessions.jsonl").read_text().splitlines()[-1])
+        assert session["torch_threads"] == 1 and session["step"] == 3 and session["machine"]["cores"] >= 1
+        assert (d / "loss.csv").read_text().startswith("step,loss")
+    mods = json.loads((Path(cfg.results) / "stack_cube" / "transformer_notouch" / "config.json").read_text())
+    assert mods["train"]["policy_cfg"]["modalities"] == ["proprio"]
+    collect = json.loads((Path(cfg.results) / "stack_cube" / "collect_image.json").read_text())
+    assert collect["episodes"] == 1 and collect["complete"]
+
+
+def test_a_rerun_resumes_and_runs_nothing_done(tiny_table):
+    cfg, _ = tiny_table
+    assert table2.plan(cfg) == []
+    again = table2.run(cfg)
+    assert again["jobs"] == 0 and again["done_before"] == 2
+    assert [r["state"] for r in table2.status(cfg)] == ["done", "done"]
+    # more episodes make the cells stale: evaluate again (the training returns at once)
+    more = table2.plan(Table2Config(**{**cfg.__dict__, "episodes": 2}))
+    assert [k for k, _ in more] == ["train", "eval", "train", "eval"]
+
+
+def test_the_report_reads_the_committed_files(tiny_table):
+    cfg, _ = tiny_table
+    md = table2.report(cfg.results)
+    assert "| stack_cube |" in md and "Touch ablation" in md and "Fisher" in md
+    assert "0/2 | 0/2" in md or "/2 |" in md
+    assert table2.summary(cfg.results).startswith("2 cells on 1 tasks")
+
+
+def test_a_failed_job_is_reported_and_the_rest_goes_on(tmp_path):
+    cfg = _tiny(tmp_path, tasks=("stack_cube",), inputs=("notouch",), steps=3)
+    bad = Path(cfg.runs) / "stack_cube" / "data_image"
+    bad.parent.mkdir(parents=True)
+    bad.write_text("not a store")  # the store's path is taken by a file: the collection fails
+    res = table2.run(cfg)
+    assert [f["job"] for f in res["failed"]] == ["collect stack_cube/data_image"]
+    assert "exited with" in res["failed"][0]["error"]
+    assert res["skipped"] == ["train stack_cube/transformer_notouch", "eval stack_cube/transformer_notouch"]
+    assert res["done_after"] == 0
+
+
+def test_cells_and_config_checks(tmp_path):
+    cfg = _tiny(tmp_path, tasks=("stack_cube", "peg_insertion"), policies=("transformer", "cma"),
+                inputs=("summary", "notouch"))
+    cells = table2.cells_of(cfg)
+    assert cells[0] == Cell("stack_cube", "transformer", "summary") and len(cells) == 8
+    assert Cell("peg_insertion", "cma", "notouch").store_input == table2.DEFAULT_TOUCH
+    args = table2.train_args(cfg, Cell("peg_insertion", "cma", "notouch"))
+    assert args[args.index("--modalities") + 1] == "proprio" and args[args.index("--threads") + 1] == "1"
+    assert "tactile_mode=summary" in table2.collect_args(cfg, "stack_cube", "summary")
+    with pytest.raises(ValueError, match="unknown task"):
+        Table2Config(tasks=("nope",))
+    with pytest.raises(ValueError, match="unknown inputs"):
+        Table2Config(inputs=("smell",))
+    with pytest.raises(ValueError, match="unknown policies"):
+        Table2Config(policies=("mlp",))
+    with pytest.raises(ValueError, match="episodes"):
+        Table2Config(episodes=0)
+
+
+def test_results_md_and_readme_show_exactly_the_committed_table():
+    """The table in RESULTS.md and the README's summary are `tacbench table2 report`'s output
+    over the committed files: regenerate them when a cell changes."""
+    if not any(COMMITTED.glob("*/*/eval.json")):
+        pytest.skip("no committed Table 2 cells yet")
+    md = table2.report(COMMITTED)
+    assert md in (REPO / "benchmarks" / "RESULTS.md").read_text(), \
+        "benchmarks/RESULTS.md differs from `tacbench table2 report`"
+    assert table2.summary(COMMITTED) in (REPO / "README.md").read_text(), \
+        "README.md's Table 2 summary differs from tacbench.evaluation.table2.summary()"
