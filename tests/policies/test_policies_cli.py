@@ -50,3 +50,28 @@ def test_train_command_runs(tiny_store, tmp_path, capsys):
     assert out["step"] == 2 and out["preset"] == "smoke"
     spec = json.loads((tmp_path / "run" / "config.json").read_text())["feature_spec"]
     assert spec["obs"]["rgb"]["shape"] == [3, 8, 8] and spec["obs"]["tactile_left"]["shape"] == [3, 8, 8]
+
+
+def test_threads_option():
+    base = ("--policy", "transformer", "--data", "d", "--out", "o", "--preset", "cpu")
+    assert config_from_args(_parse(*base)).threads == 1  # the documented default: one job per core
+    assert config_from_args(_parse(*base, "--threads", "3")).threads == 3
+    assert config_from_args(_parse(*base, "--threads", "torch")).threads is None  # torch's own default
+    for bad in ("0", "-1", "many"):
+        with pytest.raises(SystemExit):
+            _parse(*base, "--threads", bad)
+
+
+def test_set_threads_sets_and_reports_torch_threads():
+    import torch
+
+    from tacbench.training.loop import set_threads
+
+    before = torch.get_num_threads()
+    try:
+        assert set_threads(1) == 1 == torch.get_num_threads()
+        assert set_threads(None) == 1  # None leaves the count alone
+        with pytest.raises(ValueError, match="threads"):
+            set_threads(0)
+    finally:
+        torch.set_num_threads(before)
