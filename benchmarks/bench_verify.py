@@ -1,7 +1,7 @@
 """Cost of verifying checksums when reading an episode store (``read_episode`` verifies by
 default): every episode read with and without ``verify``, alternating, in one process.
 
-    python benchmarks/bench_verify.py runs/table2_cpu/stack_cube/data --rounds 3
+    python benchmarks/bench_verify.py runs/table2/stack_cube/data_image --rounds 3
 """
 
 from __future__ import annotations

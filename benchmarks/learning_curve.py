@@ -1,6 +1,6 @@
 """Success against training steps: evaluate every checkpoint of one or more runs.
 
-    python benchmarks/learning_curve.py runs/table2_cpu/stack_cube/transformer [RUN ...] \\
+    python benchmarks/learning_curve.py runs/table2/stack_cube/transformer_image [RUN ...] \\
         --episodes 10 --seeds 2 [--steps 2000,4000,6000] --out benchmarks/learning_curve_cpu.png
 
 Needs matplotlib (`pip install matplotlib`). Each checkpoint is evaluated with the frozen

@@ -6,7 +6,7 @@
 # choose tasks before training world models). Each world model is then evaluated by `tacbench wm
 # eval` over 3 seeds x EPS episodes: FVD (FVD_CLIPS held-out windows, with its bootstrap interval
 # and real-vs-real floor), tactile FD, the phantom-contact metric and CLRS. With POLICY_ROOT set, the reachability
-# gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from table2_cpu.sh) as the proposal,
+# gain uses POLICY_ROOT/TASK/POLICY (a `tacbench train` run, e.g. from `tacbench table2 run`) as the proposal,
 # measured by a second evaluation per goal in R_GOALS into wm_eval_MODEL_reach[_GOAL].json (the
 # report merges them); SIM_REACH=1 also measures R with the simulator as the predictor
 # (wm_eval_simulator_reach[_GOAL].json, R's ceiling for that policy and planner; H = 8, the `cpu`
@@ -24,7 +24,7 @@ DEMOS=${DEMOS:-100}
 # I3D costs about 1.1 s a clip on one loaded EPYC core and FVD runs it on three sets (real,
 # imagined, the real floor): 128 clips keep an evaluation near 10 minutes; fvd_ci reports the spread.
 FVD_CLIPS=${FVD_CLIPS:-128}
-POLICY=${POLICY:-transformer}
+POLICY=${POLICY:-transformer_image}
 POLICY_ROOT=${POLICY_ROOT:-}
 # Goals for R: held_success (the paper's v*), progress (a sub-goal along the expert's path), final.
 R_GOALS=${R_GOALS:-"held_success progress"}

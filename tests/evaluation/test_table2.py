@@ -101,13 +101,26 @@ def test_cells_and_config_checks(tmp_path):
         Table2Config(episodes=0)
 
 
+def test_generated_blocks_are_written_and_checked(tiny_table, tmp_path):
+    cfg, _ = tiny_table
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- table2:begin -->\nstale\n<!-- table2:end -->\ntail\n"
+                   "<!-- table2-summary:begin -->\n<!-- table2-summary:end -->\n")
+    assert table2.update_docs(cfg.results, [doc], check=True)  # stale: one problem named
+    assert table2.update_docs(cfg.results, [doc]) == [f"{doc}: table2", f"{doc}: table2-summary"]
+    text = doc.read_text()
+    assert table2.report(cfg.results) in text and table2.summary(cfg.results) in text and text.endswith("end -->\n")
+    assert "stale" not in text and text.startswith("intro\n") and "tail\n" in text
+    assert table2.update_docs(cfg.results, [doc], check=True) == []
+    (tmp_path / "plain.md").write_text("no blocks")
+    with pytest.raises(ValueError, match="no generated block"):
+        table2.update_docs(cfg.results, [tmp_path / "plain.md"])
+
+
 def test_results_md_and_readme_show_exactly_the_committed_table():
     """The table in RESULTS.md and the README's summary are `tacbench table2 report`'s output
-    over the committed files: regenerate them when a cell changes."""
+    over the committed files: `tacbench table2 report --write README.md benchmarks/RESULTS.md`
+    regenerates them when a cell changes."""
     if not any(COMMITTED.glob("*/*/eval.json")):
         pytest.skip("no committed Table 2 cells yet")
-    md = table2.report(COMMITTED)
-    assert md in (REPO / "benchmarks" / "RESULTS.md").read_text(), \
-        "benchmarks/RESULTS.md differs from `tacbench table2 report`"
-    assert table2.summary(COMMITTED) in (REPO / "README.md").read_text(), \
-        "README.md's Table 2 summary differs from tacbench.evaluation.table2.summary()"
+    assert table2.update_docs(COMMITTED, [REPO / "README.md", REPO / "benchmarks" / "RESULTS.md"], check=True) == []

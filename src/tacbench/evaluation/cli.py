@@ -122,15 +122,18 @@ def _cmd_table2(args: argparse.Namespace) -> int:
     from tacbench.evaluation import table2
 
     if args.action == "report":
-        md = table2.report(args.results or table2.Table2Config.results)
-        if args.check:
-            text = Path(args.check).read_text()
-            if md not in text:
-                print(f"{args.check} does not hold the table that {args.results or 'the results'} give; "
-                      "regenerate it with `tacbench table2 report`", file=sys.stderr)
-                return 1
-            print(f"{args.check} holds the current table")
+        results = args.results or table2.Table2Config.results
+        if args.check or args.write:
+            lines = table2.update_docs(results, args.check or args.write, check=bool(args.check))
+            if args.check:
+                for msg in lines:
+                    print(msg, file=sys.stderr)
+                if not lines:
+                    print("the generated blocks are current")
+                return 1 if lines else 0
+            print("\n".join(f"wrote {x}" for x in lines))
             return 0
+        md = table2.report(results)
         if args.out_md:
             Path(args.out_md).write_text(md)
         print(md, end="")
@@ -170,8 +173,12 @@ def _add_table2(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", choices=("process", "ray"), default=None, help="local processes (default) or Ray")
     p.add_argument("--ray-address", default=None, help="Ray cluster ('auto': the running one; 'local')")
     p.add_argument("--dry-run", action="store_true", help="list the jobs that would run")
-    p.add_argument("--check", default=None, metavar="FILE",
-                   help="report: exit 1 unless FILE (e.g. benchmarks/RESULTS.md) holds the table exactly")
+    p.add_argument("--check", nargs="+", default=None, metavar="FILE",
+                   help="report: exit 1 unless the generated blocks of FILE (README.md, benchmarks/RESULTS.md) "
+                        "are exactly the report's")
+    p.add_argument("--write", nargs="+", default=None, metavar="FILE",
+                   help="report: fill the generated blocks (<!-- table2:begin --> ... <!-- table2:end -->, "
+                        "<!-- table2-summary:begin --> ...) of FILE")
     p.add_argument("--out-md", default=None, help="report: also write the Markdown here")
     p.add_argument("--no-progress", action="store_true", help="run: no line per finished job")
     p.set_defaults(func=_cmd_table2)
