@@ -99,6 +99,12 @@ def test_cells_and_config_checks(tmp_path):
         Table2Config(policies=("mlp",))
     with pytest.raises(ValueError, match="episodes"):
         Table2Config(episodes=0)
+    with pytest.raises(ValueError, match="train_seeds"):
+        Table2Config(train_seeds=())
+    seeds = _tiny(tmp_path, inputs=("image",), train_seeds=(0, 2))
+    assert [c.name for c in table2.cells_of(seeds)] == ["transformer_image", "transformer_image_seed2"]
+    args = table2.train_args(seeds, table2.cells_of(seeds)[1])
+    assert args[args.index("--seed") + 1] == "2" and args[args.index("--out") + 1].endswith("transformer_image_seed2")
 
 
 def test_generated_blocks_are_written_and_checked(tiny_table, tmp_path):
@@ -124,3 +130,45 @@ def test_results_md_and_readme_show_exactly_the_committed_table():
     if not any(COMMITTED.glob("*/*/eval.json")):
         pytest.skip("no committed Table 2 cells yet")
     assert table2.update_docs(COMMITTED, [REPO / "README.md", REPO / "benchmarks" / "RESULTS.md"], check=True) == []
+
+
+def _eval(tmp, task, cell, successes, n=10, protocol="tacbench-eval-v2", n_sorted=None):
+    from tacbench._protocol import pooled_stats, seed_stats
+
+    outcome = [i < successes for i in range(n)]
+    eps = [{"seed_index": i % 2, "episode": i // 2, "success": ok, "success_ever": ok,
+            "final_info": {} if n_sorted is None else {"n_sorted": n_sorted[i]}} for i, ok in enumerate(outcome)]
+    per_seed = [sum(e["success"] for e in eps if e["seed_index"] == s) / (n // 2) for s in range(2)]
+    block = {**seed_stats(per_seed), "pooled": pooled_stats(outcome)}
+    r = {"protocol": protocol, "task": task, "episodes_per_seed": n // 2, "seeds": 2, "success_at_end": block,
+         "success_ever": block, "episodes": eps, "machine": {"cpu": "Test CPU", "cpu_family": 1}}
+    d = tmp / task / cell
+    d.mkdir(parents=True)
+    (d / "eval.json").write_text(json.dumps(r))
+
+
+def test_report_tables_from_synthetic_cells(tmp_path):
+    _eval(tmp_path, "gears_assembly", "transformer_image", 8)
+    _eval(tmp_path, "gears_assembly", "transformer_notouch", 1)
+    _eval(tmp_path, "gears_assembly", "transformer_summary", 5)
+    _eval(tmp_path, "gears_assembly", "transformer_image_seed1", 4)
+    _eval(tmp_path, "ball_classification", "cma_image", 0, n_sorted=[1, 1, 0, 0, 2, 0, 0, 0, 0, 0])
+    _eval(tmp_path, "peg_insertion", "cma_image", 2, protocol="tacbench-eval-v1")
+    md = table2.report(tmp_path)
+    lines = md.splitlines()
+    row = next(x for x in lines if x.startswith("| gears_assembly | 80.0"))
+    assert "| 10 |" in row  # the paper's transformer figure beside ours
+    from tacbench._protocol import fisher_exact
+
+    assert f"| gears_assembly | transformer | 8/10 | 1/10 | +70.0 | **{fisher_exact(8, 10, 1, 10):.3g}** |" in md
+    assert any(x.startswith("| gears_assembly | transformer | 80.0") and "50.0" in x for x in lines)  # touch inputs
+    assert "| gears_assembly | transformer_image | 0: 80.0, 1: 40.0 | 40.0 |" in md  # training-seed spread
+    assert "| ball_classification | cma_image | 20.0 | 7 / 2 / 1 |" in md  # 4 of 20 balls sorted
+    assert "(v1)" in next(x for x in lines if x.startswith("| peg_insertion | "))
+    assert "Test CPU (family 1)" in md
+    # the README summary: the best architecture per task with its no-touch twin
+    assert "- gears_assembly: transformer 80.0" in table2.summary(tmp_path)
+    (tmp_path / "stack_cube" / "x").mkdir(parents=True)
+    (tmp_path / "stack_cube" / "x" / "eval.json").write_text("{}")
+    with pytest.raises(ValueError, match="not an evaluation results file"):
+        table2.report(tmp_path)

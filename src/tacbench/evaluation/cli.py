@@ -109,6 +109,8 @@ def _table2_config(args: argparse.Namespace):
     over = {k: v for k, v in {"runs": args.runs, "results": args.results, "tasks": split(args.tasks),
                               "policies": split(args.policies), "inputs": split(args.inputs),
                               "cells": split(getattr(args, "cells", None)),
+                              "train_seeds": tuple(int(x) for x in split(args.train_seeds)) if args.train_seeds
+                              else None,
                               "demos": getattr(args, "demos", None), "episodes": getattr(args, "episodes", None),
                               "seeds": getattr(args, "seeds", None), "steps": getattr(args, "steps", None),
                               "max_steps": getattr(args, "max_steps", None), "workers": getattr(args, "workers", None),
@@ -163,6 +165,9 @@ def _add_table2(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated cell inputs: tactile modes (image, summary, force_field) and/or notouch "
                         "(default: the recipe's touch input and notouch)")
     p.add_argument("--cells", default=None, help="only these cells, e.g. transformer_image,cma_notouch")
+    p.add_argument("--train-seeds", default=None,
+                   help="comma-separated training seeds (default 0; others give cells named ..._seed<k>, "
+                        "reported as the training-seed spread)")
     p.add_argument("--demos", type=int, default=None, help="demonstrations per store (default 200)")
     p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per seed (default 50)")
     p.add_argument("--seeds", type=int, default=None, help="evaluation seeds (default 3)")

@@ -7,7 +7,9 @@ A **cell** is (task, architecture, input): ``input`` is a tactile output mode of
 (``image``: FlexiTac's 16x16 pressure maps; ``summary``; ``force_field``; see
 ``tacbench.sensors.outputs``) or ``notouch`` (``--modalities proprio``: the visible state and
 proprioception only, trained on the store of the recipe's touch input, whose state and actions
-are the same in every mode's store: touch is read-only). Its name is ``<policy>_<input>``.
+are the same in every mode's store: touch is read-only). Its name is ``<policy>_<input>``, and
+``<policy>_<input>_seed<k>`` for training seed k > 0 (``train_seeds``: the training-seed spread,
+a row of its own; the table's cells are training seed 0).
 
 The recipe (the CPU recipe of docs/policies.md): per task, ``demos`` noise-injected expert
 demonstrations (``--action-noise 0.1``) with the visible state and no camera, one store per
@@ -84,6 +86,8 @@ class Table2Config:
         workers: jobs side by side (each one process with one torch thread).
         threads: torch threads per job.
         backend, ray_address: where jobs run (``process`` | ``ray``).
+        train_seeds: training seeds per cell (weights, batch order, noise); seed 0 is the table's
+            cell, others are named ``..._seed<k>`` and reported as the training-seed spread.
         cells: only these cell names (``<policy>_<input>``; empty: every cell of the grid).
         dry_run: list the jobs without running them.
         progress: print a line per finished job.
@@ -105,6 +109,7 @@ class Table2Config:
     threads: int = 1
     backend: str = "process"
     ray_address: str = "auto"
+    train_seeds: tuple[int, ...] = (0,)
     cells: tuple[str, ...] = field(default_factory=tuple)
     dry_run: bool = False
     progress: bool = True
@@ -124,6 +129,8 @@ class Table2Config:
         for name in ("demos", "episodes", "seeds", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"Table2Config.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.train_seeds or any(k < 0 for k in self.train_seeds):
+            raise ValueError(f"Table2Config.train_seeds must be seeds >= 0, got {self.train_seeds}")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"Table2Config.steps must be >= 1 or None, got {self.steps}")
         if self.backend not in BACKENDS:
@@ -135,10 +142,11 @@ class Cell:
     task: str
     policy: str
     input: str
+    seed: int = 0
 
     @property
     def name(self) -> str:
-        return f"{self.policy}_{self.input}"
+        return f"{self.policy}_{self.input}" + (f"_seed{self.seed}" if self.seed else "")
 
     @property
     def store_input(self) -> str:
@@ -149,7 +157,7 @@ class Cell:
 def cells_of(cfg: Table2Config) -> list[Cell]:
     """The cells in queue order: per policy, per input, every task (so the first architecture's
     row is filled before the next)."""
-    out = [Cell(t, p, i) for p in cfg.policies for i in cfg.inputs for t in cfg.tasks]
+    out = [Cell(t, p, i, k) for k in cfg.train_seeds for p in cfg.policies for i in cfg.inputs for t in cfg.tasks]
     return [c for c in out if not cfg.cells or c.name in cfg.cells]
 
 
@@ -184,6 +192,8 @@ def train_args(cfg: Table2Config, cell: Cell) -> list[str]:
         args += ["--modalities", "proprio"]
     if cfg.steps is not None:
         args += ["--steps", str(cfg.steps)]
+    if cell.seed:
+        args += ["--seed", str(cell.seed)]
     return args
 
 
@@ -450,9 +460,10 @@ def report(results: str | Path = "benchmarks/results/table2") -> str:
     ablation per architecture (pooled counts, two-sided Fisher exact test); (3) the other touch
     inputs where measured; (4) per-seed rates with the t-interval over seeds; (5) tasks with
     partial credit (ball sorting: the fraction of balls in the correct bin)."""
-    cells = load_cells(results)
-    tasks = [t for t in TASKS if any(k[0] == t for k in cells)]
-    tasks += sorted({t for t, _ in cells} - set(tasks))
+    every = load_cells(results)
+    cells = {k: v for k, v in every.items() if "_seed" not in k[1]}
+    tasks = [t for t in TASKS if any(k[0] == t for k in every)]
+    tasks += sorted({t for t, _ in every} - set(tasks))
     archs = [a for a in ARCHS if any(k[1].startswith(a + "_") for k in cells)]
     get = lambda t, a, i: cells.get((t, f"{a}_{i}"))
     n = sorted({(r["seeds"], r["episodes_per_seed"]) for r in cells.values()})
@@ -496,12 +507,25 @@ def report(results: str | Path = "benchmarks/results/table2") -> str:
     md += ["", "Per seed: success at end per evaluation seed, % (t-interval over seeds); training steps/s "
            "(last session) and the CPU it ran on.", "",
            "| task | cell | per seed | success ever, % | steps/s | CPU |", "|---|---|---|---|---|---|"]
-    for (t, name), r in sorted(cells.items(), key=lambda kv: (tasks.index(kv[0][0]), kv[0][1])):
+    for (t, name), r in sorted(every.items(), key=lambda kv: (tasks.index(kv[0][0]), kv[0][1])):
         k, n_ = _pooled(r, "success_ever")
         md.append(f"| {t} | {name} | {_seeds(r)} | {100 * k / n_:.1f} | {_steps_per_s(Path(results) / t / name)} | "
                   f"{_machine(r)} |")
 
-    partial = [(key, r) for key, r in sorted(cells.items()) if any("n_sorted" in ep.get("final_info", {})
+    spread = sorted({(t, name.split("_seed")[0]) for t, name in every if "_seed" in name})
+    if spread:
+        md += ["", "Training-seed spread: the same cell trained with other seeds (weights, batch order, noise), "
+               "evaluated on the same frozen episodes.", "",
+               "| task | cell | success per training seed, % (seed: pooled) | spread, points |", "|---|---|---|---|"]
+        for t, base in spread:
+            runs = sorted(((0, cells.get((t, base))), *((int(n.split("_seed")[1]), r) for (tt, n), r in every.items()
+                                                         if tt == t and n.startswith(base + "_seed"))),
+                          key=lambda kr: kr[0])
+            rates = [(k, _fraction(r)) for k, r in runs if r is not None]
+            md.append(f"| {t} | {base} | " + ", ".join(f"{k}: {100 * f:.1f}" for k, f in rates) +
+                      f" | {100 * (max(f for _, f in rates) - min(f for _, f in rates)):.1f} |")
+
+    partial = [(key, r) for key, r in sorted(every.items()) if any("n_sorted" in ep.get("final_info", {})
                                                                    for ep in r.get("episodes", []))]
     if partial:
         md += ["", "Partial credit (ball_classification): balls in the correct bin at the episode's end, % of all "
