@@ -25,7 +25,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from tacbench.evaluation.cli import _cmd_eval as eval_cmd
+    from tacbench.evaluation.cli import cmd_eval as eval_cmd
     from tacbench.rl.ppo import is_rl_run
 
     if not is_rl_run(args.run):

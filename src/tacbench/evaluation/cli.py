@@ -38,7 +38,8 @@ def config_from_args(args: argparse.Namespace):
     return EvalConfig(run=args.run, progress=not args.no_progress, **over)
 
 
-def _cmd_eval(args: argparse.Namespace) -> int:
+def cmd_eval(args: argparse.Namespace) -> int:
+    """`tacbench eval ARGS`: evaluate, print the summary JSON (also `tacbench rl eval`'s body)."""
     from tacbench.evaluation.policy_eval import run
 
     res = run(config_from_args(args))
@@ -194,7 +195,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     _add_table2(sub)
     p = sub.add_parser("eval", help="evaluate a trained policy in closed loop (fixed seed protocol)")
     add_eval_options(p)
-    p.set_defaults(func=_cmd_eval)
+    p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("report", help="results -> Table 2 (policies: tasks x architectures) and Tables 3-5 "
                                       "(world models), Markdown and CSV")

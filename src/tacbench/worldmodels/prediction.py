@@ -15,7 +15,7 @@ from tacbench.video import write_video
 torch = require("torch", "the world-model protocol")
 
 if TYPE_CHECKING:
-    from tacbench.worldmodels.protocol import WMEvalConfig
+    from tacbench.worldmodels.config import WMEvalConfig
 
 
 def prediction_windows(wm, info, clip_len: int, n_clips: int, device="cpu", split: str = "val",

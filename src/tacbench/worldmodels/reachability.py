@@ -11,7 +11,7 @@ import numpy as np
 
 from tacbench._deps import require
 from tacbench._protocol import eval_env_seed, seed_stats
-from tacbench.worldmodels.protocol import GOAL_FRAMES
+from tacbench.worldmodels.config import GOAL_FRAMES
 from tacbench.worldmodels.rollout import closed_loop, expert_rollout_held, frames_from_obs, success_stats
 
 torch = require("torch", "the world-model protocol")
