@@ -7,7 +7,8 @@ import tacbench
 
 LAYERS = ["sim", "sensors", "tasks", "envs", "data", "training", "policies", "rl", "worldmodels", "evaluation", "cli"]
 # Top-level helper modules: importable from every layer; they may import only the layers listed.
-HELPERS = {"_io": [], "_deps": [], "_checks": [], "_cliargs": [], "_protocol": [], "_torch": [], "video": ["_deps"], "jobs": ["_deps"]}
+HELPERS = {"_io": [], "_deps": [], "_checks": [], "_cliargs": [], "_protocol": [], "_torch": [], "video": ["_deps"],
+           "jobs": ["_deps"]}
 ROOT = Path(tacbench.__file__).parent
 
 

@@ -89,3 +89,35 @@ def test_expert_action_is_idempotent_within_a_step():
         np.testing.assert_array_equal(b.expert_action(), act)
         a.step(act)
         b.step(act)
+
+
+def test_unknown_reset_options_raise():
+    e = tacbench.make("stack_cube", observe_rgb=False)
+    try:
+        with pytest.raises(ValueError, match="reset\\(\\) takes no options.*foo"):
+            e.reset(seed=0, options={"foo": 1})
+        obs, _ = e.reset(seed=0, options={})  # empty options are no options
+        assert "proprio" in obs
+    finally:
+        e.close()
+
+
+def test_a_closed_env_refuses_to_run():
+    import gymnasium as gym
+
+    e = tacbench.make("stack_cube", observe_rgb=False)
+    e.reset(seed=0)
+    state = e.unwrapped.get_state()
+    e.close()
+    e.close()  # closing twice is fine
+    for call in (lambda: e.step(np.zeros(7)), lambda: e.reset(seed=0), lambda: e.unwrapped.get_state(),
+                 lambda: e.unwrapped.set_state(state), lambda: e.unwrapped.expert_action()):
+        with pytest.raises(gym.error.ClosedEnvironmentError, match="closed"):
+            call()
+
+
+def test_camera_size_is_bounded():
+    from tacbench.sim.world import MAX_CAMERA_SIDE
+
+    with pytest.raises(ValueError, match=f"at most {MAX_CAMERA_SIDE}"):
+        tacbench.make("stack_cube", camera_size=(5000, 5000))

@@ -199,9 +199,17 @@ class TacBenchEnv(gym.Env):
         self._expert_cache: tuple[int, np.ndarray] | None = None
         self._last_obs: dict[str, np.ndarray] | None = None
         self._needs_reset = True  # step(), expert_action() and get_state() need an episode
+        self._closed = False  # close() releases the renderer; nothing may run after it
 
     # --- gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode (the seed fixes it, bit for bit). The tasks take no reset options: a
+        non-empty ``options`` raises ValueError rather than being ignored, so a misspelt option
+        is not silently dropped (env settings are ``make`` keyword arguments)."""
+        self._require_open("reset")
+        if options:
+            raise ValueError(f"reset() takes no options (tasks have none), got {sorted(map(str, options))}; "
+                             "env settings are keyword arguments of tacbench.make")
         super().reset(seed=seed)
         self.world.reset_robot()
         self.task.initialize_episode(self.world, self.np_random)
@@ -216,7 +224,12 @@ class TacBenchEnv(gym.Env):
         metrics = self.task.evaluate(self.world)
         return obs, self._info(metrics, success_now=bool(metrics["success"]), unstable=False)
 
+    def _require_open(self, what: str) -> None:
+        if self._closed:
+            raise gym.error.ClosedEnvironmentError(f"Cannot call env.{what}() on a closed environment")
+
     def _require_episode(self, what: str) -> None:
+        self._require_open(what)
         if self._needs_reset:
             raise gym.error.ResetNeeded(f"Cannot call env.{what}() before calling env.reset() (or set_state())")
 
@@ -252,10 +265,15 @@ class TacBenchEnv(gym.Env):
     def render(self):
         if self.render_mode is None:
             return None
+        self._require_open("render")
         return self.world.render()
 
     def close(self):
-        self.world.close()
+        """Release the renderer; later reset(), step() and state calls raise
+        ``gymnasium.error.ClosedEnvironmentError`` (closing again is a no-op)."""
+        if not self._closed:
+            self.world.close()
+        self._closed = True
 
     # --- extras -----------------------------------------------------------------------------
     def expert_action(self) -> np.ndarray:
@@ -304,6 +322,7 @@ class TacBenchEnv(gym.Env):
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a :meth:`get_state` snapshot. All or nothing: if any entry is rejected, the
         env is put back exactly as it was before the call and the error is raised."""
+        self._require_open("set_state")
         if not isinstance(state, dict):
             raise TypeError(f"state must be a dict from get_state(), got {type(state).__name__}")
         missing = sorted({"physics", "task", "touch", "elapsed", "held", "success_ever", "unstable", "rng"}

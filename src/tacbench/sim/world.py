@@ -21,6 +21,7 @@ from tacbench.sim.panda import PandaConfig, RobotNames, add_panda
 from tacbench.sim.transforms import mat_to_quat
 from tacbench.sim.visual import ROBOT_VISUALS
 
+MAX_CAMERA_SIDE = 4096  # pixels per side of the workspace camera (SimConfig.camera_size)
 WORKSPACE_CAMERA = "workspace"
 _UNSTABLE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
@@ -38,7 +39,8 @@ class SimConfig:
         control_hz: policy/control rate [Hz]; one env step runs ``substeps`` physics steps.
         impratio: ratio of frictional to normal constraint impedance (elliptic cone).
         noslip_iterations: extra no-slip solver iterations (0 = off).
-        camera_size: (height, width) of the workspace camera image in pixels.
+        camera_size: (height, width) of the workspace camera image in pixels, each at most
+            ``MAX_CAMERA_SIDE`` (4096).
         robot: the robot's parameters: a :class:`~tacbench.sim.PandaConfig` for the Panda
             tasks, an :class:`~tacbench.sim.AlohaConfig` for the ALOHA ones (``Task.platform``);
             None (the default) means the platform's defaults.
@@ -69,6 +71,9 @@ class SimConfig:
             raise ValueError(f"SimConfig.camera_size must be (height, width), got {size!r}")
         for i, n in enumerate(size):
             integer(f"SimConfig.camera_size[{i}]", n, 1)
+            if n > MAX_CAMERA_SIDE:
+                raise ValueError(f"SimConfig.camera_size[{i}] must be at most {MAX_CAMERA_SIDE} pixels "
+                                 f"(an offscreen buffer and a frame per step of that size), got {n}")
         if self.robot_visual not in ROBOT_VISUALS:
             raise ValueError(f"SimConfig.robot_visual must be one of {ROBOT_VISUALS}, got {self.robot_visual!r}")
         configs = tuple(p.config for p in PLATFORMS.values())
