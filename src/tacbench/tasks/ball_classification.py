@@ -86,11 +86,12 @@ class BallClassification(Task):
     scene's stiff default contact: under its own weight (0.5 N) a soft ball would sink only
     about 0.1 mm deeper, far below a camera pixel (about 3 mm), but even that flipped a few edge
     pixels of the workspace image, so the support contact is kept identical and only the grip
-    reveals the class. Known artefacts: the gripper's fingers close at about 2 m/s
-    (sim/panda.py), so during the first control step of a squeeze any ball is transiently
-    indented far deeper (about 13 mm inside the physics substeps, up to 3.2 mm at a control-step
-    boundary) before settling within 2 control steps; a soft ball indented deeper than the
-    FlexiTac's 1 mm film also presses on the finger behind it (up to 0.16 mm).
+    reveals the class. Known artefacts: the fingers close at 50 mm/s (the Franka Hand's rate,
+    ``sim/gripper.py``), and a squeeze overlaps the soft ball by at most 1.89 mm inside a physics
+    step and 1.85 mm at the observations (GelSight Mini, the expert, 5 seeds:
+    ``benchmarks/finger_speed.py``), so what the pads show is the settled squeeze; a soft ball
+    indented deeper than the FlexiTac's 1 mm film also presses on the finger behind it (up to
+    0.16 mm, measured with the earlier, faster finger drive).
 
     **Randomizations** (episode seed): each ball's class independently (soft or hard with
     probability 1/2, so both may share a class); its ``tc_ball`` uniformly in its class's range;

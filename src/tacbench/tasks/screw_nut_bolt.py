@@ -55,8 +55,10 @@ class ScrewNutBolt(Task):
     prism (three boxes, each spanning two opposite flats) that touches the hand and the table
     but not the bolt; its bore wall and tabs touch only the bolt (collision bits). Both are one
     rigid body, so this matches a solid nut with a threaded bore as long as nothing but the
-    bolt can reach the bore (the fingers cannot). A thin-walled nut was tried first: the fingers,
-    which close at about 2.7 m/s, passed through its 4 mm walls. The pads touch only boxes (no
+    bolt can reach the bore (the fingers cannot). A thin-walled nut was tried first: the fingers of
+    the earlier finger drive, which closed at about 2.7 m/s, passed through its 4 mm walls (the
+    drive now closes at 50 mm/s, overlapping the nut by at most 0.66 mm inside a step:
+    ``benchmarks/finger_speed.py``; the solid nut was kept). The pads touch only boxes (no
     SDF, mesh or height-field geoms anywhere), so every tactile sensor reads them. MuJoCo's SDF
     nut and bolt plugins were tried and rejected: scaled to this size they blew up.
 
