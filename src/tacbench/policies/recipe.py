@@ -41,9 +41,10 @@ class TrainConfig:
         num_workers: DataLoader worker processes.
         device: ``auto`` (CUDA when available), ``cpu`` or ``cuda[:i]``.
         threads: torch intra-op threads of this process (default 1: on CPU, run one job per core
-            side by side rather than one job with several threads; a small policy gains little
-            from a second thread and loses up to 7.6x beside another job,
-            benchmarks/bench_threads.py). ``None``: torch's default (one per core).
+            side by side rather than one job with several threads: on a 2-core AMD EPYC one job
+            alone was 1.3x faster with two threads, but two jobs side by side were 5.1x slower
+            each with torch's default than with one thread; benchmarks/bench_threads.py).
+            ``None``: torch's default (one per core).
         checkpoint_every: steps between checkpoints (and one at the end).
         log_every: steps between loss.csv rows.
         progress: show a tqdm bar with the loss and steps/s.

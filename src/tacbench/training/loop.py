@@ -95,9 +95,10 @@ def setup(device: str, batch_size: int) -> Setup:
 
 def set_threads(threads: int | None) -> int:
     """Set torch's intra-op thread count (``None``: leave torch's default, which is one thread
-    per core and oversubscribes the cores when another job runs beside it: on 2 cores a
-    cpu-preset step took 1,320 ms with 2 threads beside another job against 173 ms with 1,
-    benchmarks/bench_threads.py). Returns the count in force."""
+    per core and oversubscribes the cores when another job runs beside it: on a 2-core AMD EPYC
+    two cpu-preset trainings side by side made 0.73 steps/s each with torch's default against
+    3.7 with one thread each; benchmarks/bench_threads.py, RESULTS.md "Threads"). Returns the
+    count in force."""
     if threads is not None:
         if threads < 1:
             raise ValueError(f"threads must be >= 1 or None, got {threads}")
