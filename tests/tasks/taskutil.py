@@ -87,3 +87,26 @@ def nut_turns(run: Rollout) -> float:
             turned -= wrap_angle(run.records[k + 1] - run.records[k])
         seated = seated or (run.phases[k] == "descend" and run.phases[k + 1] == "turn")
     return turned / (2 * np.pi)
+
+
+def hold_delay(env, seed: int = 0) -> int | None:
+    """Control steps from the first step whose success predicate holds (``success_now``) to the
+    step where the success counts (held for 0.5 s) along the expert's episode; None if never."""
+    env.reset(seed=seed)
+    first_now = None
+    for t in range(env.max_episode_steps):
+        _, _, _, _, info = env.step(env.expert_action())
+        if info["success_now"] and first_now is None:
+            first_now = t
+        if info["success"]:
+            return None if first_now is None else t - first_now
+    return None
+
+
+def assert_socket_and_inhand_in_ranges(task, truth: dict, inhand: dict) -> None:
+    """The insertion family's socket pose and in-hand draws lie in the documented ranges."""
+    pos, quat = truth["socket_pos"], truth["socket_quat"]
+    assert task.SOCKET_X[0] <= pos[0] <= task.SOCKET_X[1] and task.SOCKET_Y[0] <= pos[1] <= task.SOCKET_Y[1]
+    assert task.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= task.SOCKET_YAW[1] + 1e-9
+    assert task.INHAND_TILT[0] <= inhand["tilt"] <= task.INHAND_TILT[1]
+    assert task.INHAND_X[0] <= inhand["x"] <= task.INHAND_X[1]

@@ -3,11 +3,8 @@ import pytest
 from taskutil import run_expert, spearman_with_time
 
 import tacbench
-from tacbench.tasks.ball_classification import (
-    CLASSES,
-    combined_timeconst,
-    pad_indentation,
-)
+from tacbench.tasks.ball_classification import CLASSES, combined_timeconst
+from tacbench.tasks.base import pad_indentation
 
 
 def force_classes(env, classes, timeconsts):

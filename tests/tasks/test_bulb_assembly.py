@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from taskutil import run_expert, spearman_with_time
+from taskutil import assert_socket_and_inhand_in_ranges, run_expert, spearman_with_time
 
 import tacbench
-from tacbench.sim.transforms import quat_to_mat, quat_yaw
+from tacbench.sim.transforms import quat_to_mat
 from tacbench.tasks.base import set_free_body
 
 
@@ -66,12 +66,8 @@ def test_reset_distribution_in_documented_ranges():
     for seed in range(10):
         env.reset(seed=seed)
         truth = t.privileged_state(env.world)
-        pos, quat = truth["socket_pos"], truth["socket_quat"]
-        assert t.SOCKET_X[0] <= pos[0] <= t.SOCKET_X[1] and t.SOCKET_Y[0] <= pos[1] <= t.SOCKET_Y[1]
-        assert t.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= t.SOCKET_YAW[1] + 1e-9
         inhand = t.get_state()["inhand"]
-        assert t.INHAND_TILT[0] <= inhand["tilt"] <= t.INHAND_TILT[1]
-        assert t.INHAND_X[0] <= inhand["x"] <= t.INHAND_X[1]
+        assert_socket_and_inhand_in_ranges(t, truth, inhand)
         assert t.INHAND_GAP[0] <= inhand["gap"] <= t.INHAND_GAP[1]
         # The sampled tilt is the bulb's actual tilt from the hand axis (after settling).
         bulb_axis = quat_to_mat(truth["plug_quat"])[:, 2]

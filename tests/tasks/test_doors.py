@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from taskutil import run_expert, spearman_with_time
+from taskutil import hold_delay, run_expert, spearman_with_time
 
 import tacbench
 from tacbench.sim.transforms import quat_yaw, wrap_angle
@@ -41,17 +41,7 @@ def test_door_stays_open_after_release(task):
 
 
 def test_success_needs_hold_time():
-    env = tacbench.make("pulling_door_open", observe_rgb=False)
-    env.reset(seed=0)
-    first_now = first_held = None
-    for t in range(env.max_episode_steps):
-        _, _, _, _, info = env.step(env.expert_action())
-        if info["success_now"] and first_now is None:
-            first_now = t
-        if info["success"]:
-            first_held = t
-            break
-    assert first_now is not None and first_held - first_now == 10  # t0 ... t0 + 0.5 s at 20 Hz
+    assert hold_delay(tacbench.make("pulling_door_open", observe_rgb=False)) == 10  # 0.5 s at 20 Hz
 
 
 @pytest.mark.parametrize("task", DOORS)

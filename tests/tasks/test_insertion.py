@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from taskutil import run_expert, spearman_with_time
+from taskutil import assert_socket_and_inhand_in_ranges, run_expert, spearman_with_time
 
 import tacbench
-from tacbench.sim.transforms import quat_mul, quat_yaw, yaw_quat
+from tacbench.sim.transforms import quat_mul, yaw_quat
 
 INSERTION = ["peg_insertion", "usb_insertion", "plug_insertion", "blind_insertion"]
 
@@ -37,13 +37,8 @@ def test_reset_distribution_in_documented_ranges(task):
     t = env.task
     for seed in range(10):
         env.reset(seed=seed)
-        truth = t.privileged_state(env.world)
-        pos, quat = truth["socket_pos"], truth["socket_quat"]
-        assert t.SOCKET_X[0] <= pos[0] <= t.SOCKET_X[1] and t.SOCKET_Y[0] <= pos[1] <= t.SOCKET_Y[1]
-        assert t.SOCKET_YAW[0] - 1e-9 <= quat_yaw(quat) <= t.SOCKET_YAW[1] + 1e-9
         inhand = t.get_state()["inhand"]
-        assert t.INHAND_TILT[0] <= inhand["tilt"] <= t.INHAND_TILT[1]
-        assert t.INHAND_X[0] <= inhand["x"] <= t.INHAND_X[1]
+        assert_socket_and_inhand_in_ranges(t, t.privileged_state(env.world), inhand)
         protrusion = inhand["grasp_z"] - env.world.fingertip_offset
         assert t.PLUG_PROTRUSION[0] - 1e-9 <= protrusion <= t.PLUG_PROTRUSION[1] + 1e-9
         m = t.evaluate(env.world)

@@ -1,5 +1,5 @@
 import numpy as np
-from taskutil import run_expert, spearman_with_time
+from taskutil import hold_delay, run_expert, spearman_with_time
 
 import tacbench
 from tacbench.sim.transforms import quat_yaw
@@ -15,17 +15,7 @@ def test_expert_succeeds_and_reward_rises():
 
 
 def test_success_needs_hold_time():
-    env = tacbench.make("stack_cube", observe_rgb=False)
-    env.reset(seed=0)
-    first_now = first_held = None
-    for t in range(env.max_episode_steps):
-        _, _, _, _, info = env.step(env.expert_action())
-        if info["success_now"] and first_now is None:
-            first_now = t
-        if info["success"] and first_held is None:
-            first_held = t
-            break
-    assert first_now is not None and first_held - first_now == 10  # t0 ... t0 + 0.5 s at 20 Hz
+    assert hold_delay(tacbench.make("stack_cube", observe_rgb=False)) == 10  # t0 ... t0 + 0.5 s at 20 Hz
 
 
 def test_reset_distribution_within_documented_ranges():

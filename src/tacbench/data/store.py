@@ -23,6 +23,11 @@ readers the collection finished.
 
 An attempt whose episode failed and was not kept leaves a group with attributes only
 (``stored: false``) so that a resumed collection does not run it again.
+
+Why one module of about 560 lines: it is one idea, the on-disk format. The writer (the
+crash-safe commit), the reader (checksummed reads, the damage report) and the index share the
+layout above and its crash-safety rules; split, one file format would be spread over several
+modules that must change together.
 """
 
 from __future__ import annotations

@@ -117,9 +117,10 @@ class DoorTask(Task):
     FRAME_Y: ClassVar[tuple[float, float]] = (-0.10, 0.10)
     FRAME_YAW: ClassVar[tuple[float, float]] = (-0.35, 0.35)
     HANDLE_OFFSET: ClassVar[tuple[float, float]] = (-0.05, 0.05)
-    FRICTIONLOSS: ClassVar[tuple[float, float]] = (4.0, 10.0)
-    DAMPING: ClassVar[tuple[float, float]] = (200.0, 320.0)
-    PULL_SPEED: ClassVar[float] = 0.25
+    # The defaults are the slide doors' (drawer, sliding panel); the hinge door sets its own.
+    FRICTIONLOSS: ClassVar[tuple[float, float]] = (3.0, 8.0)
+    DAMPING: ClassVar[tuple[float, float]] = (450.0, 600.0)
+    PULL_SPEED: ClassVar[float] = 0.15
     PULL_LEAD: ClassVar[float] = 0.01
     PREGRASP_HEIGHT: ClassVar[float] = 0.06
     PREFERRED_YAW: ClassVar[float] = np.pi / 4  # hand yaw [rad] with the last wrist joint mid-range

@@ -34,6 +34,8 @@ class InsertionTask(Task):
     """Base class; subclasses define the connector and socket geometry (see their docstrings).
 
     Subclass attributes (metres, radians):
+        PLUG_NAME, SOCKET_NAME: body names of the connector (a free body; its joint is
+            ``<PLUG_NAME>_joint``) and of the socket (a mocap body).
         SOCKET_TOP: height of the socket mouth above the table.
         SOCKET_DEPTH: depth of the hole.
         SUCCESS_DEPTH: insertion depth that counts as inserted.
@@ -90,6 +92,8 @@ class InsertionTask(Task):
 
     max_episode_steps = 150
     REWARD_RANGE = (-0.5, 5.0)
+    PLUG_NAME: ClassVar[str] = "plug"
+    SOCKET_NAME: ClassVar[str] = "socket"
     rl_tuned = True
     EXPERT_PHASES = ("align", "approach", "insert", "search", "hold")
     SOCKET_TOP: ClassVar[float] = 0.03
@@ -126,22 +130,23 @@ class InsertionTask(Task):
 
     # --- scene ------------------------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec) -> None:
-        plug = spec.worldbody.add_body(name="plug", pos=[0.5, 0.0, 0.2])
-        plug.add_freejoint(name="plug_joint")
+        plug = spec.worldbody.add_body(name=self.PLUG_NAME, pos=[0.5, 0.0, 0.2])
+        plug.add_freejoint(name=f"{self.PLUG_NAME}_joint")
         self.build_plug(plug)
-        socket = spec.worldbody.add_body(name="socket", mocap=True, pos=[0.5, 0.0, self.SOCKET_TOP])
+        socket = spec.worldbody.add_body(name=self.SOCKET_NAME, mocap=True, pos=[0.5, 0.0, self.SOCKET_TOP])
         self.build_socket(spec, socket)
 
     def bind(self, world: World) -> None:
         m = world.model
-        self._plug_joint = m.joint("plug_joint").id
-        self._plug_body = m.body("plug").id
-        self._socket_body = m.body("socket").id
-        self._socket_mocap = m.body("socket").mocapid[0]
+        self._plug_joint = m.joint(f"{self.PLUG_NAME}_joint").id
+        self._plug_body = m.body(self.PLUG_NAME).id
+        self._socket_body = m.body(self.SOCKET_NAME).id
+        self._socket_mocap = m.body(self.SOCKET_NAME).mocapid[0]
         self._plug_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._plug_body]
         self._socket_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._socket_body]
-        self.reset_expert()
+        self._pads = tuple(m.geom(g).id for g in world.names.pad_geoms)
         self._fingertip_offset = world.fingertip_offset
+        self.reset_expert()
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
@@ -240,9 +245,7 @@ class InsertionTask(Task):
         tip = self._tip_in_socket(world)
         depth = float(-tip[2])
         lateral = float(np.linalg.norm(tip[:2]))
-        in_hand = any(
-            geoms_touching(world, world.model.geom(p).id, g) for p in world.names.pad_geoms for g in self._plug_geoms
-        )
+        in_hand = self._plug_in_hand(world)
         return {
             "success": bool(depth >= self.SUCCESS_DEPTH and lateral < self.LATERAL_TOL),
             "insertion_depth": depth,
@@ -250,6 +253,10 @@ class InsertionTask(Task):
             "axis_error": self._axis_error(world),
             "plug_in_hand": bool(in_hand),
         }
+
+    def _plug_in_hand(self, world: World) -> bool:
+        """Whether a pad touches the connector."""
+        return any(geoms_touching(world, p, g) for p in self._pads for g in self._plug_geoms)
 
     def dense_reward(self, world: World, metrics: dict[str, Any]) -> float:
         return 5.0 if metrics["success"] else self.approach_reward(metrics)
@@ -307,25 +314,8 @@ class InsertionTask(Task):
                 self._advance()
         elif phase in ("insert", "search"):
             depth = -tip[2]
-            if phase == "search":
-                # Archimedean spiral of the tip around the hole axis while pressing lightly.
-                self._search_t += 1.0
-                r = min(0.0005 * self._search_t / 4.0, 0.004)
-                ang = 0.9 * self._search_t
-                xy = np.array([np.cos(ang), np.sin(ang)]) * r
-            else:
-                xy = np.zeros(2)
-            goal = spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH * 0.8])
-            pos, quat = self._hand_goal(world, goal)
-            # Press at most PRESS_LEAD ahead of the measured pose.
-            step = pos - tcp_pos
-            step[2] = max(step[2], -self.PRESS_LEAD)
-            act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
-            if depth > self._best_depth + 0.0005:
-                self._best_depth = depth
-                self._counter = 0
-            else:
-                self._counter += 1
+            xy = self._search_xy(0.004) if phase == "search" else np.zeros(2)
+            act = self._press(world, spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH * 0.8]), tcp_pos, depth)
             if depth >= self.SUCCESS_DEPTH + 0.002:
                 self._goto("hold")
             elif phase == "insert" and self._counter > 8:
@@ -333,6 +323,29 @@ class InsertionTask(Task):
         else:  # hold in place
             act = pose_action(world, world.data.mocap_pos[world.mocap_id].copy(),
                               world.data.mocap_quat[world.mocap_id].copy(), close=True)
+        return act
+
+    def _search_xy(self, max_radius: float) -> np.ndarray:
+        """The next offset [m] of the search: an Archimedean spiral around the hole axis (its
+        radius grows 0.125 mm a step up to ``max_radius``, 0.9 rad a step)."""
+        self._search_t += 1.0
+        r = min(0.0005 * self._search_t / 4.0, max_radius)
+        ang = 0.9 * self._search_t
+        return np.array([np.cos(ang), np.sin(ang)]) * r
+
+    def _press(self, world: World, tip_goal: np.ndarray, tcp_pos: np.ndarray, depth: float) -> np.ndarray:
+        """The action that moves the tip towards ``tip_goal`` while pressing at most PRESS_LEAD
+        ahead of the measured pose (about 20 N); counts the steps without progress in depth
+        (``_counter``, reset when the depth beats its best by 0.5 mm)."""
+        pos, quat = self._hand_goal(world, tip_goal)
+        step = pos - tcp_pos
+        step[2] = max(step[2], -self.PRESS_LEAD)
+        act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
+        if depth > self._best_depth + 0.0005:
+            self._best_depth = depth
+            self._counter = 0
+        else:
+            self._counter += 1
         return act
 
     def reset_expert(self) -> None:

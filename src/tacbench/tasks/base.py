@@ -238,3 +238,25 @@ def pose_action(
     if n > speed:
         drot *= speed / n
     return np.concatenate([dpos, drot, [1.0 if close else -1.0]])
+
+
+def pad_indentation(world: World, pad_geoms, geom: int) -> np.ndarray:
+    """Deepest penetration [m] of ``geom`` into each finger pad, from the active MuJoCo contacts
+    (0 for a pad that does not touch it).
+
+    This is the quantity the tactile sensors image: :class:`tacbench.sensors.TouchReader`
+    clips each pad's depth map to the deepest contact penetration on that pad, and for a
+    sphere the map's peak equals it (the SDF depth of a sphere is exact), so the peak of the
+    depth map behind ``obs["tactile_*"]`` is this number; the contact patch around it (what
+    the optical images and the FlexiTac taxels spread over) grows as sqrt(2 R depth)."""
+    d = world.data
+    out = np.zeros(len(pad_geoms))
+    n = d.ncon
+    if not n:
+        return out
+    g1, g2, dist = d.contact.geom1[:n], d.contact.geom2[:n], d.contact.dist[:n]
+    for k, pad in enumerate(pad_geoms):
+        hit = ((g1 == pad) & (g2 == geom)) | ((g2 == pad) & (g1 == geom))
+        if hit.any():
+            out[k] = max(0.0, float(-dist[hit].min()))
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 from tacbench.sim import World
 from tacbench.sim.transforms import quat_mul, quat_to_mat, rotvec_to_quat, yaw_quat
 from tacbench.tasks._insertion import InsertionTask
-from tacbench.tasks.base import geoms_touching, gripper_down_quat, place_in_grasp, pose_action
+from tacbench.tasks.base import gripper_down_quat, place_in_grasp, pose_action
 from tacbench.tasks.registry import register_task
 
 
@@ -129,14 +129,10 @@ class BulbAssembly(InsertionTask):
     SEAT_STEPS: ClassVar[int] = 3
     RELEASE_STEPS: ClassVar[int] = 8
 
-    # --- scene ------------------------------------------------------------------------------
-    def build(self, spec: mujoco.MjSpec) -> None:
-        bulb = spec.worldbody.add_body(name="bulb", pos=[0.5, 0.0, 0.2])
-        bulb.add_freejoint(name="bulb_joint")
-        self.build_plug(bulb)
-        socket = spec.worldbody.add_body(name="lamp_socket", mocap=True, pos=[0.5, 0.0, self.SOCKET_TOP])
-        self.build_socket(spec, socket)
+    PLUG_NAME = "bulb"
+    SOCKET_NAME = "lamp_socket"
 
+    # --- scene ------------------------------------------------------------------------------
     def build_plug(self, body: mujoco.MjsBody) -> None:
         cyl, box = mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX
         brass = [0.78, 0.68, 0.42, 1]
@@ -201,22 +197,14 @@ class BulbAssembly(InsertionTask):
                       pos=[0, 0, -self.SOCKET_TOP + holder_h / 2], rgba=[0.93, 0.92, 0.88, 1], friction=fric)
 
     def bind(self, world: World) -> None:
-        m = world.model
-        self._plug_joint = m.joint("bulb_joint").id
-        self._plug_body = m.body("bulb").id
-        self._socket_body = m.body("lamp_socket").id
-        self._socket_mocap = m.body("lamp_socket").mocapid[0]
-        self._plug_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._plug_body]
-        self._socket_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._socket_body]
-        self._pads = tuple(m.geom(g).id for g in world.names.pad_geoms)
-        self._fingertip_offset = world.fingertip_offset
+        super().bind(world)
         # Palm underside along the hand axis, in the TCP frame (negative: above the TCP).
+        m = world.model
         hand = m.body(world.names.hand_body).id
         tcp_z = m.site_pos[world.tcp_id][2]
         palm = max(m.geom_pos[g][2] + m.geom_size[g][2] for g in range(m.ngeom)
                    if m.geom_bodyid[g] == hand and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX)
         self._palm_z = float(palm - tcp_z)
-        self.reset_expert()
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
@@ -263,7 +251,7 @@ class BulbAssembly(InsertionTask):
         depth = float(-tip[2])
         lateral = float(np.linalg.norm(tip[:2]))
         axis_err = self._axis_error(world)
-        in_hand = any(geoms_touching(world, p, g) for p in self._pads for g in self._plug_geoms)
+        in_hand = self._plug_in_hand(world)
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(world.model, world.data, mujoco.mjtObj.mjOBJ_BODY, self._plug_body, vel, 0)
         speed = float(np.linalg.norm(vel[3:]))
@@ -309,24 +297,8 @@ class BulbAssembly(InsertionTask):
             if close_enough or self._counter > self.ALIGN_STEPS:
                 self._advance()
         elif phase in ("insert", "search", "seat"):
-            if phase == "search":
-                # Archimedean spiral of the base around the bore axis while pressing.
-                self._search_t += 1.0
-                r = min(0.0005 * self._search_t / 4.0, 0.003)
-                ang = 0.9 * self._search_t
-                xy = np.array([np.cos(ang), np.sin(ang)]) * r
-            else:
-                xy = np.zeros(2)
-            goal = spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH - 0.004])
-            pos, quat = self._hand_goal(world, goal)
-            step = pos - tcp_pos
-            step[2] = max(step[2], -self.PRESS_LEAD)  # press with at most ~20 N
-            act = pose_action(world, tcp_pos + step, quat, close=True, speed=0.4)
-            if depth > self._best_depth + 0.0005:
-                self._best_depth = depth
-                self._counter = 0
-            else:
-                self._counter += 1
+            xy = self._search_xy(0.003) if phase == "search" else np.zeros(2)  # the base around the bore axis
+            act = self._press(world, spos + np.array([xy[0], xy[1], -self.SOCKET_DEPTH - 0.004]), tcp_pos, depth)
             if phase == "seat":  # keep pressing on the floor for a few steps: the seat is felt
                 self._seat_t += 1
                 if self._seat_t >= self.SEAT_STEPS:

@@ -62,16 +62,7 @@ class PullingDoorOpen(DoorTask):
 
     name = "pulling_door_open"
     max_episode_steps = 180
-    JOINT_TYPE = "slide"
-    SUCCESS_OPENING = 0.10
-    EXPERT_TARGET = 0.12
-    FRAME_X = (0.52, 0.60)
-    FRAME_Y = (-0.10, 0.10)
-    FRAME_YAW = (-0.35, 0.35)
     HANDLE_OFFSET = (-0.06, 0.06)
-    FRICTIONLOSS = (3.0, 8.0)
-    DAMPING = (450.0, 600.0)
-    PULL_SPEED = 0.15
 
     WIDTH, DEPTH, HEIGHT, WALL = 0.26, 0.22, 0.13, 0.012
     FRONT_T, FRONT_TOP = 0.018, 0.128

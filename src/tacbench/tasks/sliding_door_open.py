@@ -65,16 +65,8 @@ class SlidingDoorOpen(DoorTask):
 
     name = "sliding_door_open"
     max_episode_steps = 170
-    JOINT_TYPE = "slide"
-    SUCCESS_OPENING = 0.10
-    EXPERT_TARGET = 0.12
-    FRAME_X = (0.52, 0.60)
     FRAME_Y = (-0.14, 0.00)
-    FRAME_YAW = (-0.35, 0.35)
     HANDLE_OFFSET = (-0.04, 0.04)
-    FRICTIONLOSS = (3.0, 8.0)
-    DAMPING = (450.0, 600.0)
-    PULL_SPEED = 0.15
 
     PANEL_WIDTH, PANEL_HEIGHT, PANEL_T = 0.20, 0.12, 0.016
     TRACK_TOP = 0.012
