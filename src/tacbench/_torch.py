@@ -14,7 +14,7 @@ NCHW input oneDNN reorders to a padded blocked layout first and the same kernel 
 Training on NCHW input is also 1.03-1.49x faster than on NHWC for our policies on that CPU,
 and 2.0-3.0x faster than with oneDNN disabled (``bench_policies.py --compare-layouts``,
 benchmarks/RESULTS.md, "oneDNN heap corruption"); the standalone repro is
-``benchmarks/onednn_1x1_repro.py``.
+``benchmarks/investigations/onednn_1x1_repro.py``.
 """
 
 from __future__ import annotations

@@ -82,14 +82,14 @@ class BallClassification(Task):
     stands for their combined deformation. A hard ball is thus indented about as deeply as a
     rigid object (0.46-0.90 mm at the 20 N grip depending on the sensor's gel), a soft one
     1.6-2.9x deeper, with a wider contact patch (measured per sensor by
-    ``benchmarks/ball_separability.py``). Against the table and the bins both classes use the
+    ``benchmarks/investigations/ball_separability.py``). Against the table and the bins both classes use the
     scene's stiff default contact: under its own weight (0.5 N) a soft ball would sink only
     about 0.1 mm deeper, far below a camera pixel (about 3 mm), but even that flipped a few edge
     pixels of the workspace image, so the support contact is kept identical and only the grip
     reveals the class. Known artefacts: the fingers close at 50 mm/s (the Franka Hand's rate,
     ``sim/gripper.py``), and a squeeze overlaps the soft ball by at most 1.89 mm inside a physics
     step and 1.85 mm at the observations (GelSight Mini, the expert, 5 seeds:
-    ``benchmarks/finger_speed.py``), so what the pads show is the settled squeeze; a soft ball
+    ``benchmarks/investigations/finger_speed.py``), so what the pads show is the settled squeeze; a soft ball
     indented deeper than the FlexiTac's 1 mm film also presses on the finger behind it (up to
     0.16 mm, measured with the earlier, faster finger drive).
 

@@ -58,7 +58,7 @@ class ScrewNutBolt(Task):
     bolt can reach the bore (the fingers cannot). A thin-walled nut was tried first: the fingers of
     the earlier finger drive, which closed at about 2.7 m/s, passed through its 4 mm walls (the
     drive now closes at 50 mm/s, overlapping the nut by at most 0.66 mm inside a step:
-    ``benchmarks/finger_speed.py``; the solid nut was kept). The pads touch only boxes (no
+    ``benchmarks/investigations/finger_speed.py``; the solid nut was kept). The pads touch only boxes (no
     SDF, mesh or height-field geoms anywhere), so every tactile sensor reads them. MuJoCo's SDF
     nut and bolt plugins were tried and rejected: scaled to this size they blew up.
 

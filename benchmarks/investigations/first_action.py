@@ -5,8 +5,8 @@ the privileged expert, and their correlation per axis (x, y). Store (``--store``
 first N stored demonstrations, the correlation of the first action's x and y with the first two
 visible objects' offsets from the TCP (``state`` fields 0-2 and 3-5, ``proprio`` 14-16).
 
-    python benchmarks/first_action.py runs/table2_v3/ball_classification/transformer --episodes 12
-    python benchmarks/first_action.py --store runs/table2_v3/ball_classification/data --episodes 60
+    python benchmarks/investigations/first_action.py runs/table2_v3/ball_classification/transformer --episodes 12
+    python benchmarks/investigations/first_action.py --store runs/table2_v3/ball_classification/data --episodes 60
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ With a perfect world model, a greedy planner follows the expert only where follo
 smaller distance. Printed per task and goal: the share of steps where it does, and per tenth of
 the path the mean distance of the current frame to the goal (x 1e3).
 
-    python benchmarks/goal_distance.py --tasks sliding_door_open pulling_door_open --episodes 5
+    python benchmarks/investigations/goal_distance.py --tasks sliding_door_open pulling_door_open --episodes 5
 """
 
 from __future__ import annotations

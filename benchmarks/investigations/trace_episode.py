@@ -1,7 +1,7 @@
 """What the robot does: the expert and a trained policy from the same evaluation seed, with the
 task's scalar metrics every N steps (the traces quoted in RESULTS.md, "CPU recipe").
 
-    python benchmarks/trace_episode.py runs/table2/stack_cube/transformer_image --episode 1 --every 20
+    python benchmarks/investigations/trace_episode.py runs/table2/stack_cube/transformer_image --episode 1 --every 20
 
 The env is built with the options the run's training data was collected with; the seed is the
 frozen evaluation seed ``eval_env_seed(seed_index, episode)``.

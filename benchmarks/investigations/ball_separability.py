@@ -21,7 +21,7 @@ For comparison it also reports two quantities that are not tactile observations:
 reading (pad indentation from the contacts, what the depth map peaks at) and the gripper
 opening in ``proprio``, plus the expert's decision accuracy and success.
 
-    python benchmarks/ball_separability.py --episodes 50 [--sensors gelsight_r15,flexitac]
+    python benchmarks/investigations/ball_separability.py --episodes 50 [--sensors gelsight_r15,flexitac]
 
 Prints Markdown tables. Each episode squeezes two balls, so N episodes give 2N samples; about
 10 minutes for the three sensors at 50 episodes on a 2-core machine.

@@ -6,7 +6,7 @@ the grasp from the camera) and once assuming the nominal grasp, as a policy that
 camera must. For blind insertion the camera-only variant also cannot see the hole (the scene is
 dark), so its prior is the centre of the hole's reset range.
 
-    python benchmarks/vision_only_insertion.py --episodes 50
+    python benchmarks/investigations/vision_only_insertion.py --episodes 50
 """
 
 from __future__ import annotations

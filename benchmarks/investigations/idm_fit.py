@@ -5,7 +5,7 @@ action the expert took. A low fit here means CLRS with oracle goals cannot work 
 whatever the world model; a good fit with a failing oracle CLRS points at the closed loop
 (drift off the demonstrations).
 
-    python benchmarks/idm_fit.py RUN_IDM [RUN_IDM ...] [--episodes 5] [--bins 4]
+    python benchmarks/investigations/idm_fit.py RUN_IDM [RUN_IDM ...] [--episodes 5] [--bins 4]
 
 Prints, per run and per quarter of the episode (``--bins``): the mean absolute error of the
 translation command (action dims 0-2, in action units), the cosine between the decoded and the

@@ -6,10 +6,10 @@ without AVX-512 (seen on an AMD EPYC, torch 2.13.0+cpu, oneDNN v3.12.0), which w
 bounds: glibc aborts (exit -6) or the process segfaults (-11). Each case runs in its own child
 process::
 
-    python benchmarks/onednn_1x1_repro.py                 # table of exit codes
-    python benchmarks/onednn_1x1_repro.py --case nhwc 4   # one case in this process
-    valgrind python benchmarks/onednn_1x1_repro.py --case nhwc 4   # "Invalid write" in the kernel
-    ONEDNN_VERBOSE=1 python benchmarks/onednn_1x1_repro.py --case nhwc 4   # the kernel's name
+    python benchmarks/investigations/onednn_1x1_repro.py                 # table of exit codes
+    python benchmarks/investigations/onednn_1x1_repro.py --case nhwc 4   # one case in this process
+    valgrind python benchmarks/investigations/onednn_1x1_repro.py --case nhwc 4   # "Invalid write" in the kernel
+    ONEDNN_VERBOSE=1 python benchmarks/investigations/onednn_1x1_repro.py --case nhwc 4   # the kernel's name
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """How often random actions drive an object through a pad's gel (``info["gel_overpress"]``).
 
-    python benchmarks/gel_limits.py [--episodes 5] [--tasks a,b] [--sensors x,y]
+    python benchmarks/investigations/gel_limits.py [--episodes 5] [--tasks a,b] [--sensors x,y]
 
 Uniform random actions in [-1, 1] (seeded), episodes of the task's length. Prints, per task and
 sensor, the gel thickness, the deepest pad indentation at any observation and the number of

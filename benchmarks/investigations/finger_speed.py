@@ -1,6 +1,6 @@
 """Finger speed, in-step pad penetration and the grip-force ramp under the experts.
 
-    python benchmarks/finger_speed.py [--episodes 5] [--tasks a,b] [--sensor gelsight_mini]
+    python benchmarks/investigations/finger_speed.py [--episodes 5] [--tasks a,b] [--sensor gelsight_mini]
 
 Each control step is run one physics substep at a time (the same physics as one ``mj_step``
 of ``substeps`` steps), so what happens between two observations is visible:

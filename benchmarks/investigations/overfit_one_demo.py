@@ -4,7 +4,7 @@ Collect one expert episode, train a policy on it alone, reset the env to that ep
 state (its seed) and run the PolicyRunner closed loop. Prints one JSON line per decode variant
 and receding horizon: success, steps, the hand's largest tilt from vertical and gripper flips.
 
-    python benchmarks/overfit_one_demo.py --task stack_cube --policy transformer --steps 1500 \\
+    python benchmarks/investigations/overfit_one_demo.py --task stack_cube --policy transformer --steps 1500 \\
         --n-action-steps 8,15 --out runs/overfit
 """
 

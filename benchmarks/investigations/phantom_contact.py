@@ -2,7 +2,7 @@
 closed loops): real against imagined tactile frames on held-out windows, as ``tacbench wm eval``
 reports it in ``phantom_contact`` (:mod:`tacbench.worldmodels.contact`).
 
-    python benchmarks/phantom_contact.py RUN [--clips 128] [--clip-len 16] [--threshold 0.03]
+    python benchmarks/investigations/phantom_contact.py RUN [--clips 128] [--clip-len 16] [--threshold 0.03]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Reference returns for Table 2: the zero action (gripper held closed for insertion, open
 otherwise) and the expert, over the first episodes of evaluation seed 0 (protocol v1), with the
-Table 2 env options. Usage: python benchmarks/reference_returns.py [--episodes 10]"""
+Table 2 env options. Usage: python benchmarks/investigations/reference_returns.py [--episodes 10]"""
 
 import argparse
 

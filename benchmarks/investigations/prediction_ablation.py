@@ -13,7 +13,8 @@ The diffusion schedule and sampler are the package's (:mod:`tacbench.policies.di
 only the network is a plain MLP. Chunks of 16 actions, 8 executed, the gripper thresholded at
 0 (binary). One torch thread.
 
-    python benchmarks/prediction_ablation.py --data runs/table2/stack_cube/data_image --steps 4000 --episodes 20
+    python benchmarks/investigations/prediction_ablation.py --data runs/table2/stack_cube/data_image \\
+        --steps 4000 --episodes 20
 """
 
 from __future__ import annotations
