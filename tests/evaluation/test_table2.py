@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("zarr")
 
-from tacbench.evaluation import table2
+from tacbench.evaluation import table2, table2_report
 from tacbench.evaluation.table2 import Cell, Table2Config
 
 REPO = Path(__file__).resolve().parents[2]
@@ -64,10 +64,10 @@ def test_a_rerun_resumes_and_runs_nothing_done(tiny_table):
 
 def test_the_report_reads_the_committed_files(tiny_table):
     cfg, _ = tiny_table
-    md = table2.report(cfg.results)
+    md = table2_report.report(cfg.results)
     assert "| stack_cube |" in md and "Touch ablation" in md and "Fisher" in md
     assert "0/2 | 0/2" in md or "/2 |" in md
-    assert table2.summary(cfg.results).startswith("2 cells on 1 tasks")
+    assert table2_report.summary(cfg.results).startswith("2 cells on 1 tasks")
 
 
 def test_a_failed_job_is_reported_and_the_rest_goes_on(tmp_path):
@@ -112,15 +112,16 @@ def test_generated_blocks_are_written_and_checked(tiny_table, tmp_path):
     doc = tmp_path / "doc.md"
     doc.write_text("intro\n<!-- table2:begin -->\nstale\n<!-- table2:end -->\ntail\n"
                    "<!-- table2-summary:begin -->\n<!-- table2-summary:end -->\n")
-    assert table2.update_docs(cfg.results, [doc], check=True)  # stale: one problem named
-    assert table2.update_docs(cfg.results, [doc]) == [f"{doc}: table2", f"{doc}: table2-summary"]
+    assert table2_report.update_docs(cfg.results, [doc], check=True)  # stale: one problem named
+    assert table2_report.update_docs(cfg.results, [doc]) == [f"{doc}: table2", f"{doc}: table2-summary"]
     text = doc.read_text()
-    assert table2.report(cfg.results) in text and table2.summary(cfg.results) in text and text.endswith("end -->\n")
+    assert table2_report.report(cfg.results) in text and table2_report.summary(cfg.results) in text
+    assert text.endswith("end -->\n")
     assert "stale" not in text and text.startswith("intro\n") and "tail\n" in text
-    assert table2.update_docs(cfg.results, [doc], check=True) == []
+    assert table2_report.update_docs(cfg.results, [doc], check=True) == []
     (tmp_path / "plain.md").write_text("no blocks")
     with pytest.raises(ValueError, match="no generated block"):
-        table2.update_docs(cfg.results, [tmp_path / "plain.md"])
+        table2_report.update_docs(cfg.results, [tmp_path / "plain.md"])
 
 
 def test_results_md_and_readme_show_exactly_the_committed_table():
@@ -129,7 +130,8 @@ def test_results_md_and_readme_show_exactly_the_committed_table():
     regenerates them when a cell changes."""
     if not any(COMMITTED.glob("*/*/eval.json")):
         pytest.skip("no committed Table 2 cells yet")
-    assert table2.update_docs(COMMITTED, [REPO / "README.md", REPO / "benchmarks" / "RESULTS.md"], check=True) == []
+    docs = [REPO / "README.md", REPO / "benchmarks" / "RESULTS.md"]
+    assert table2_report.update_docs(COMMITTED, docs, check=True) == []
 
 
 def _eval(tmp, task, cell, successes, n=10, protocol="tacbench-eval-v2", n_sorted=None):
@@ -154,7 +156,7 @@ def test_report_tables_from_synthetic_cells(tmp_path):
     _eval(tmp_path, "gears_assembly", "transformer_image_seed1", 4)
     _eval(tmp_path, "ball_classification", "cma_image", 0, n_sorted=[1, 1, 0, 0, 2, 0, 0, 0, 0, 0])
     _eval(tmp_path, "peg_insertion", "cma_image", 2, protocol="tacbench-eval-v1")
-    md = table2.report(tmp_path)
+    md = table2_report.report(tmp_path)
     lines = md.splitlines()
     row = next(x for x in lines if x.startswith("| gears_assembly | 80.0"))
     assert "| 10 |" in row  # the paper's transformer figure beside ours
@@ -167,8 +169,8 @@ def test_report_tables_from_synthetic_cells(tmp_path):
     assert "(v1)" in next(x for x in lines if x.startswith("| peg_insertion | "))
     assert "Test CPU (family 1)" in md
     # the README summary: the best architecture per task with its no-touch twin
-    assert "- gears_assembly: transformer 80.0" in table2.summary(tmp_path)
+    assert "- gears_assembly: transformer 80.0" in table2_report.summary(tmp_path)
     (tmp_path / "stack_cube" / "x").mkdir(parents=True)
     (tmp_path / "stack_cube" / "x" / "eval.json").write_text("{}")
     with pytest.raises(ValueError, match="not an evaluation results file"):
-        table2.report(tmp_path)
+        table2_report.report(tmp_path)

@@ -122,12 +122,12 @@ def _table2_config(args: argparse.Namespace):
 
 
 def _cmd_table2(args: argparse.Namespace) -> int:
-    from tacbench.evaluation import table2
+    from tacbench.evaluation import table2, table2_report
 
     if args.action == "report":
         results = args.results or table2.Table2Config.results
         if args.check or args.write:
-            lines = table2.update_docs(results, args.check or args.write, check=bool(args.check))
+            lines = table2_report.update_docs(results, args.check or args.write, check=bool(args.check))
             if args.check:
                 for msg in lines:
                     print(msg, file=sys.stderr)
@@ -136,7 +136,7 @@ def _cmd_table2(args: argparse.Namespace) -> int:
                 return 1 if lines else 0
             print("\n".join(f"wrote {x}" for x in lines))
             return 0
-        md = table2.report(results)
+        md = table2_report.report(results)
         if args.out_md:
             Path(args.out_md).write_text(md)
         print(md, end="")

@@ -150,12 +150,7 @@ class InsertionTask(Task):
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
-        d = world.data
-        sx, sy = rng.uniform(self.SOCKET_X[0], self.SOCKET_X[1]), rng.uniform(self.SOCKET_Y[0], self.SOCKET_Y[1])
-        syaw = rng.uniform(*self.SOCKET_YAW)
-        d.mocap_pos[self._socket_mocap] = [sx, sy, self.SOCKET_TOP]
-        d.mocap_quat[self._socket_mocap] = yaw_quat(syaw)
-
+        sx, sy, syaw = self._place_socket(world, rng)
         grasp_z = world.fingertip_offset + rng.uniform(*self.PLUG_PROTRUSION)
         inhand_x = rng.uniform(*self.INHAND_X)
         tilt = rng.uniform(*self.INHAND_TILT)
@@ -177,6 +172,14 @@ class InsertionTask(Task):
         place_in_grasp(world, self._plug_joint, pos, quat, self.GRASP_HALF_WIDTH, self.SETTLE_STEPS)
         self.reset_expert()
         self._inhand = {"grasp_z": grasp_z, "x": inhand_x, "tilt": tilt}
+
+    def _place_socket(self, world: World, rng: np.random.Generator) -> tuple[float, float, float]:
+        """Draw the socket's x, y and yaw from SOCKET_X/Y/YAW and move it there (mocap)."""
+        sx, sy = rng.uniform(*self.SOCKET_X), rng.uniform(*self.SOCKET_Y)
+        syaw = rng.uniform(*self.SOCKET_YAW)
+        world.data.mocap_pos[self._socket_mocap] = [sx, sy, self.SOCKET_TOP]
+        world.data.mocap_quat[self._socket_mocap] = yaw_quat(syaw)
+        return sx, sy, syaw
 
     def nominal_inhand(self) -> tuple[np.ndarray, np.ndarray]:
         """Plug tip pose in the hand frame for the centre of the in-hand randomisation."""
@@ -241,10 +244,13 @@ class InsertionTask(Task):
         return {"plug_pos": plug_pos, "plug_quat": plug_quat, "socket_pos": socket_pos, "socket_quat": socket_quat,
                 "tip_in_socket": self._tip_in_socket(world), "axis_error": self._axis_error(world)}
 
-    def evaluate(self, world: World) -> dict[str, Any]:
+    def _depth_lateral(self, world: World) -> tuple[float, float]:
+        """How deep [m] the tip is below the socket mouth and how far [m] off its axis."""
         tip = self._tip_in_socket(world)
-        depth = float(-tip[2])
-        lateral = float(np.linalg.norm(tip[:2]))
+        return float(-tip[2]), float(np.linalg.norm(tip[:2]))
+
+    def evaluate(self, world: World) -> dict[str, Any]:
+        depth, lateral = self._depth_lateral(world)
         in_hand = self._plug_in_hand(world)
         return {
             "success": bool(depth >= self.SUCCESS_DEPTH and lateral < self.LATERAL_TOL),

@@ -208,12 +208,7 @@ class BulbAssembly(InsertionTask):
 
     # --- episode ----------------------------------------------------------------------------
     def initialize_episode(self, world: World, rng: np.random.Generator) -> None:
-        d = world.data
-        sx, sy = rng.uniform(*self.SOCKET_X), rng.uniform(*self.SOCKET_Y)
-        syaw = rng.uniform(*self.SOCKET_YAW)
-        d.mocap_pos[self._socket_mocap] = [sx, sy, self.SOCKET_TOP]
-        d.mocap_quat[self._socket_mocap] = yaw_quat(syaw)
-
+        sx, sy, syaw = self._place_socket(world, rng)
         cx, gap = rng.uniform(*self.INHAND_X), rng.uniform(*self.INHAND_GAP)
         cz = self._palm_z + self.GLASS_RADIUS + gap
         tilt = rng.uniform(*self.INHAND_TILT)
@@ -247,9 +242,7 @@ class BulbAssembly(InsertionTask):
 
     # --- evaluation -------------------------------------------------------------------------
     def evaluate(self, world: World) -> dict[str, Any]:
-        tip = self._tip_in_socket(world)
-        depth = float(-tip[2])
-        lateral = float(np.linalg.norm(tip[:2]))
+        depth, lateral = self._depth_lateral(world)
         axis_err = self._axis_error(world)
         in_hand = self._plug_in_hand(world)
         vel = np.zeros(6)
