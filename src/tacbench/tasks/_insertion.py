@@ -81,8 +81,9 @@ class InsertionTask(Task):
     top near the mouth still earned about 1.4 per step (the zero action, which opens the hand,
     14-32 % of the largest return). So the approach terms are paid only while a pad touches the
     connector; a dropped connector earns the floor, -0.5, wherever it lies. With both fixes the
-    family passes the audit and is ``rl_tuned`` (zero action -75 to -125 per episode, farming
-    at most 290 of the expert's 684; benchmarks/RESULTS.md).
+    family passes the audit and is ``rl_tuned`` (zero action -75 to -125 per episode; best
+    farming 290 of the expert's 684-686 for peg, plug and USB, 558 of 1018 for blind insertion,
+    989 of 1430 for the bulb; benchmarks/RESULTS.md).
 
     **State** (``obs_state``): ``socket_pos`` (3), the socket mouth's centre; a keyed or
     half-turn symmetric socket (``SYMMETRY`` 1 or 2) adds ``socket_yaw`` (2), (cos, sin) of

@@ -65,12 +65,13 @@ class BallClassification(Task):
     scene's stiff default contact: under its own weight (0.5 N) a soft ball would sink only
     about 0.1 mm deeper, far below a camera pixel (about 3 mm), but even that flipped a few edge
     pixels of the workspace image, so the support contact is kept identical and only the grip
-    reveals the class. Known artefacts: the fingers close at 50 mm/s (the Franka Hand's rate,
+    reveals the class. The fingers close at 50 mm/s (the Franka Hand's rate,
     ``sim/gripper.py``), and a squeeze overlaps the soft ball by at most 1.89 mm inside a physics
     step and 1.85 mm at the observations (GelSight Mini, the expert, 5 seeds:
-    ``benchmarks/investigations/finger_speed.py``), so what the pads show is the settled squeeze; a soft ball
-    indented deeper than the FlexiTac's 1 mm film also presses on the finger behind it (up to
-    0.16 mm, measured with the earlier, faster finger drive).
+    ``benchmarks/investigations/finger_speed.py``), so what the pads show is the settled squeeze.
+    Known artefact: a soft ball indented deeper than the FlexiTac's 1 mm film also presses on the
+    finger behind it (up to 0.16 mm, measured with the earlier, faster finger drive; not
+    re-measured).
 
     **Randomizations** (episode seed): each ball's class independently (soft or hard with
     probability 1/2, so both may share a class); its ``tc_ball`` uniformly in its class's range;
@@ -94,9 +95,10 @@ class BallClassification(Task):
     farming, the zero action earns about 1 % of the largest return: ``rl_tuned``.
 
     **Expert** (named phases, ball A then ball B): reach above the ball, descend, squeeze
-    (close, wait 0.4 s, average the pad indentation over the last 3 control steps), lift,
-    transport above a free slot of the bin its *reading* decides, place (ball 2 mm above the
-    table; the open fingers fit inside the walls), release, raise; then hold, gripper open. The
+    (close, then hold 0.4 s once the fingers have settled on the ball, averaging the pad
+    indentation over the last 3 of those control steps), lift, transport above a free slot of
+    the bin its *reading* decides, place (ball 2 mm above the table; the open fingers fit inside
+    the walls), release, raise; then hold, gripper open. The
     reading is the ball's indentation into the pads from MuJoCo's contacts
     (:func:`pad_indentation`: the peak of the depth map behind the tactile observation); the
     expert calls the ball soft above ``SOFT_RATIO`` (1.35) times its sensor calibration, the

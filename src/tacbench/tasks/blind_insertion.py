@@ -24,19 +24,21 @@ class BlindInsertion(PegInsertion):
     (outer diameter 18.8 mm). The scene lights are off (ambient light only, about 3 %), so the
     workspace camera sees an almost black image and the flush hole cannot be seen.
 
-    **Randomizations** (episode seed): hole x in [0.48, 0.58] m, y in [-0.10, 0.10] m; in-hand
-    pose as in peg insertion; the expert's prior on the hole position is off by a uniformly
-    random offset in a disc of radius 8 mm (larger than the 3.4 mm capture range of the chamfer,
-    so most episodes need a search); start +-20 mm beside and 40-70 mm above the prior.
+    **Randomizations** (episode seed): hole x in [0.48, 0.58] m, y in [-0.10, 0.10] m (no yaw);
+    in-hand pose, start (+-20 mm beside and 40-70 mm above the true hole's mouth) and hand yaw
+    (+-0.3 rad) as in peg insertion; the expert's prior on the hole position is off by a
+    uniformly random offset in a disc of radius 8 mm (larger than the 3.4 mm capture range of
+    the chamfer, so most episodes need a search).
 
     **Success**: peg tip at least 10 mm inside the hole, within 3 mm of its axis, for 0.5 s.
 
     **Dense reward** (per step -0.5 to 4, 5 on success): as peg insertion
     (:class:`~tacbench.tasks._insertion.InsertionTask`), measured from the true hole, which
     the reward thus reveals. The plate, flush with the mouth, keeps a peg off the table near
-    the hole (the audit's ``beside`` probe, the peg held 45 mm off the axis, earns 0.67 per step
-    on the plate); the depth term counts only in the hole, so a dropped peg earns no depth
-    reward (before that gate it earned about 1.4 per step on the plate, 1.5 on the table).
+    the hole (the audit's ``beside`` probe, the peg held 45 mm off the axis, earns about 0.55 per
+    step on the plate: seeds 0-2, sensor none); the depth term counts only in the hole, so a
+    dropped peg earns no depth reward (before that gate it earned about 1.4 per step on the
+    plate, 1.5 on the table).
 
     **Expert** (phases align, approach, search, insert, hold): it knows the in-hand pose (to
     hold the peg upright) and only the noisy prior on the hole position. It lowers the peg until
@@ -150,7 +152,7 @@ class BlindInsertion(PegInsertion):
                 self._advance()
         elif phase == "search":
             self._search_t += 1.0
-            # Spiral r = pitch * theta / (2 pi), advancing about 2.5 mm of arc per step.
+            # Spiral r = pitch * theta / (2 pi), advancing SPIRAL_SPEED (1.5 mm) of arc per step.
             theta = np.sqrt(2 * 2 * np.pi * self.SPIRAL_SPEED * self._search_t / self.SPIRAL_PITCH)
             r = self.SPIRAL_PITCH * theta / (2 * np.pi)
             goal = self._prior + np.array([r * np.cos(theta), r * np.sin(theta), -0.01])

@@ -64,8 +64,8 @@ class ObjectSearch(Task):
     creeps along that normal at 2.5 mm per step until it feels the cylinder again (at most 12
     steps; an estimate more than 30 mm from the first is rejected as a bad contact) and takes
     that gentle contact's estimate. It rises, moves over the estimate, opens, descends, closes
-    for 0.4 s, and lifts by 75 mm only if both pads touch the cylinder; otherwise it retreats
-    upwards and sweeps again.
+    (then holds 0.4 s once the fingers have settled), and lifts by 75 mm only if both pads
+    touch the cylinder; otherwise it retreats upwards and sweeps again.
 
     **Touch phase**: the whole search and the grasp: the camera never sees the cylinder, so it
     is found only by contact, and the grasp is confirmed by the pads.

@@ -20,7 +20,8 @@ class PlugInsertion(InsertionTask):
 
     **Randomizations** (episode seed): socket x in [0.48, 0.58] m, y in [-0.10, 0.10] m, yaw in
     [-pi/4, pi/4]; in-hand pose: prong tips 17-22 mm beyond the fingertips, +-2 mm along the pad width,
-    tilt +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the socket.
+    tilt +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the socket;
+    hand yaw +-0.15 rad about the nearer of the two insertion orientations.
 
     **Success**: prong tips at least 8 mm inside the slots (plug centre within 3 mm of the
     socket axis), held for 0.5 s.

@@ -97,7 +97,9 @@ class ScrewNutBolt(Task):
     and repeats until the nut is 10.8 mm down; then it lets go and lifts the hand. The two
     fingers are driven independently, so while turning it re-centres the hand on the nut along
     the closing axis, and it leads its target by the arm's tilt lag to keep the nut square.
-    Episodes take 370-660 of the 800 control steps (18-33 s).
+    Episodes take 370-660 of the 800 control steps (18-33 s; measured with the earlier finger
+    drive); with the current drive the expert's held success comes after 524 steps on average
+    (26 s; sensor none, 50 seeds, benchmarks/RESULTS.md).
 
     **Touch phase**: seating and engagement. The tabs and the thread are hidden inside the nut
     and the fingers: whether the nut has caught the thread (its descent stopping on the ridge,

@@ -15,11 +15,12 @@ class UsbInsertion(InsertionTask):
     **Task**: the plug is a housing (16 x 8 x 30 mm, gripped on its broad faces) ending in a
     metal tip of 12.0 x 4.5 mm, 12 mm long, with a 3.0 x 1.0 mm key ridge on one broad face. The
     port (mouth 30 mm above the table) is a 12.3 x 4.8 mm slot, 0.15 mm clearance per side,
-    15 mm deep, with a 3.3 x 1.2 mm notch for the key, so the plug enters only one way round.
+    15 mm deep, with a 3.6 x 1.3 mm notch for the key, so the plug enters only one way round.
 
     **Randomizations** (episode seed): port x in [0.48, 0.58] m, y in [-0.10, 0.10] m, yaw in
     [-pi/4, pi/4]; in-hand pose: tip 16-21 mm beyond the fingertips, +-2 mm along the pad width, tilt
-    +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the mouth.
+    +-0.17 rad about the closing axis; start +-20 mm beside and 40-70 mm above the mouth; hand
+    yaw +-0.15 rad about the port's keyed orientation.
 
     **Success**: tip at least 8 mm inside the port and within 3 mm of its axis, held for 0.5 s.
 
