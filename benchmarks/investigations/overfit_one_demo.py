@@ -62,7 +62,8 @@ def closed_loop(run: str, task: str, sensor: str, options: tuple, seed: int, n_a
         if term or trunc:
             break
     env.close()
-    return {"success": bool(info["success"]), "steps": steps, "max_tilt_deg": round(tilt, 1),
+    final = {k: float(v) for k, v in info.items() if isinstance(v, (bool, int, float, np.bool_, np.number))}
+    return {"success": bool(info["success"]), "steps": steps, "final_info": final, "max_tilt_deg": round(tilt, 1),
             "gripper_flips": flips, "n_action_steps": n_action_steps, "binary_gripper": gripper}
 
 

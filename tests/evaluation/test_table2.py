@@ -49,6 +49,22 @@ def test_the_queue_fills_every_cell_and_writes_the_committed_files(tiny_table):
     assert mods["train"]["policy_cfg"]["modalities"] == ["proprio"]
     collect = json.loads((Path(cfg.results) / "stack_cube" / "collect_image.json").read_text())
     assert collect["episodes"] == 1 and collect["complete"]
+    digest = table2.store_digest(Path(cfg.runs) / "stack_cube" / "data_image")
+    assert collect["digest"] == digest and len(digest["all"]) == 64 and digest["all"] != digest["shared"]
+
+
+def test_the_store_digest_tells_stores_apart_and_sees_what_inputs_share(tmp_path):
+    from tacbench.data import CollectConfig, collect
+
+    made = {}
+    for mode in ("image", "summary"):
+        out = tmp_path / mode
+        collect(CollectConfig(task="stack_cube", sensor="flexitac", episodes=1, workers=1, out=str(out),
+                              progress=False, env_options=(("obs_state", True), ("observe_rgb", False),
+                                                                        ("tactile_mode", mode))))
+        made[mode] = table2.store_digest(out)
+    assert made["image"]["shared"] == made["summary"]["shared"]  # touch is read-only
+    assert made["image"]["all"] != made["summary"]["all"]
 
 
 def test_a_rerun_resumes_and_runs_nothing_done(tiny_table):

@@ -227,7 +227,7 @@ def _run_command(_spec: Any, job: tuple[list[str], str, str]) -> dict[str, Any]:
 # State of the queue, read from the files
 
 
-def _read_json(path: Path) -> dict[str, Any] | None:
+def read_json(path: Path) -> dict[str, Any] | None:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
@@ -236,13 +236,13 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def cell_done(cfg: Table2Config, cell: Cell) -> bool:
-    r = _read_json(result_dir(cfg, cell) / "eval.json")
+    r = read_json(result_dir(cfg, cell) / "eval.json")
     return bool(r and r.get("protocol") == EVAL_PROTOCOL and r.get("episodes_per_seed") == cfg.episodes
                 and r.get("seeds") == cfg.seeds)
 
 
 def store_done(cfg: Table2Config, task: str, touch: str) -> bool:
-    r = _read_json(Path(cfg.results) / task / f"collect_{touch}.json")
+    r = read_json(Path(cfg.results) / task / f"collect_{touch}.json")
     return bool(r and r.get("complete") and r.get("episodes", 0) >= cfg.demos
                 and store_dir(cfg, task, touch).is_dir())
 
@@ -264,11 +264,31 @@ def export_cell(cfg: Table2Config, cell: Cell) -> Path:
     return dst
 
 
+def store_digest(path: str | Path) -> dict[str, str]:
+    """sha256 over the stored episodes' seeds and per-array checksums, in episode order: of the
+    whole store (``all``) and of what every touch input's store shares (``shared``: state,
+    proprio, action, reward, success). Runs are not committed, so a store is recollected in each
+    new session; equal digests prove it is the store an earlier cell trained on, and equal
+    ``shared`` digests across inputs prove their stores differ only in touch."""
+    import hashlib
+
+    from tacbench.data.store import EpisodeStore
+
+    whole, shared = hashlib.sha256(), hashlib.sha256()
+    for rec in EpisodeStore.open(path).episodes():
+        sums = rec.attrs.get("checksums", {})
+        for h, keys in ((whole, sorted(sums)), (shared, [k for k in sorted(sums) if not k.startswith("tactile")])):
+            h.update(f"{rec.seed}:{rec.length};".encode() + ";".join(f"{k}={sums[k]}" for k in keys).encode())
+    return {"all": whole.hexdigest(), "shared": shared.hexdigest()}
+
+
 def export_store(cfg: Table2Config, task: str, touch: str, collect_json: Path) -> None:
-    """The collection's summary (episodes, attempts, the base seed) as RESULTS/<task>/collect_<input>.json."""
+    """The collection's summary (episodes, attempts, the base seed) and the store's digest
+    (:func:`store_digest`) as RESULTS/<task>/collect_<input>.json."""
     data = json.loads(collect_json.read_text())
     data.pop("out", None)
     data["store"] = str(store_dir(cfg, task, touch))
+    data["digest"] = store_digest(store_dir(cfg, task, touch))
     dst = Path(cfg.results) / task / f"collect_{touch}.json"
     dst.parent.mkdir(parents=True, exist_ok=True)
     dst.write_text(json.dumps(data, indent=1) + "\n")

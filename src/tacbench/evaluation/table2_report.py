@@ -19,7 +19,7 @@ from tacbench.evaluation.table2 import (
     PAPER_TABLE2,
     TASKS,
     TOUCH_INPUTS,
-    _read_json,
+    read_json,
 )
 
 
@@ -30,7 +30,7 @@ def load_cells(results: str | Path) -> dict[tuple[str, str], dict[str, Any]]:
         raise ValueError(f"results folder {results} does not exist")
     out = {}
     for f in sorted(root.glob("*/*/eval.json")):
-        data = _read_json(f)
+        data = read_json(f)
         if data is None or not str(data.get("protocol", "")).startswith("tacbench-eval-"):
             raise ValueError(f"{f} is not an evaluation results file")
         out[f.parent.parent.name, f.parent.name] = data

@@ -27,7 +27,7 @@ How it is computed (the dense formulation above, up to float32 rounding, see bel
   change are exactly zero, so steps 1-3 run on that box only and the rest of the image is the
   background;
 * banded smoothing: on a large box the Gaussian products run in blocks of
-  ``_BAND_BLOCK`` output rows (columns) that skip the all-zero part of the band matrix;
+  ``BAND_BLOCK`` output rows (columns) that skip the all-zero part of the band matrix;
 * at equal depth and image size the bilinear upsampling is the identity and is skipped;
 * the marker field is evaluated at the markers' bilinear taps only, not on the whole grid.
 
@@ -62,13 +62,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from .optical_model import (  # noqa: F401  (MARKER_RGB, NOISE_TABLE, draw_markers, to_uint8: re-exported)
-    _BAND_BLOCK,
+    BAND_BLOCK,
     MARKER_RGB,
     NOISE_TABLE,
     OpticalModel,
-    _noise_from_bytes,
-    _Taps,
+    Taps,
     draw_markers,
+    noise_from_bytes,
     optical_model,
     pixel_noise,
     to_uint8,
@@ -115,7 +115,7 @@ class _Resolved:
         self.noise_std = np.array([model.spec.noise_std if v.noise_std is None else v.noise_std for v in vs])
         if len(model.markers_px) and any(v.moves_markers for v in vs):
             self.rest = np.stack([marker_positions(model, v) for v in vs]).reshape(n, -1, 2)
-            self.taps = _Taps.at(self.rest, model.H, model.W, model.h, model.w, model.pitch_x, model.pitch_y)
+            self.taps = Taps.at(self.rest, model.H, model.W, model.h, model.w, model.pitch_x, model.pitch_y)
         else:
             self.rest = self.taps = None
 
@@ -162,7 +162,7 @@ def _gather(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return values.take(idx, axis=1) if idx.ndim == 1 else np.take_along_axis(values, idx, axis=1)
 
 
-def _displacement(model: OpticalModel, smooth: np.ndarray, shear: np.ndarray | None, taps: _Taps) -> np.ndarray:
+def _displacement(model: OpticalModel, smooth: np.ndarray, shear: np.ndarray | None, taps: Taps) -> np.ndarray:
     """(N, M, 2) marker displacement (image pixels) from the smoothed depth (N, h, w) and the
     shear (N, h, w, 2), evaluated at the markers' taps only."""
     n = smooth.shape[0]
@@ -250,7 +250,7 @@ def render_optical(spec: SensorSpec, depth: np.ndarray, shear: np.ndarray | None
         elif (var.noise_std > 0).any():
             raw, per = rng.bytes(img.size), img[0].size
             for i in np.flatnonzero(var.noise_std > 0):
-                img[i] += _noise_from_bytes(raw[i * per:(i + 1) * per], var.noise_std[i]).reshape(img.shape[1:])
+                img[i] += noise_from_bytes(raw[i * per:(i + 1) * per], var.noise_std[i]).reshape(img.shape[1:])
     return _to_uint8_inplace(img)
 
 
@@ -271,11 +271,11 @@ def _band_rows(g: np.ndarray, x: np.ndarray, k0: int, o0: int, o1: int, radius: 
     """``g[o0:o1, k0:k0 + len(x)] @ x`` for a band matrix ``g`` (zero beyond ``radius`` off the
     diagonal), in blocks of output rows that skip the zero part of the band."""
     k1 = k0 + x.shape[0]
-    if o1 - o0 <= 2 * _BAND_BLOCK or k1 - k0 <= _BAND_BLOCK + 2 * radius:
+    if o1 - o0 <= 2 * BAND_BLOCK or k1 - k0 <= BAND_BLOCK + 2 * radius:
         return g[o0:o1, k0:k1] @ x
     out = np.empty((o1 - o0, x.shape[1]), np.float32)
-    for a in range(o0, o1, _BAND_BLOCK):
-        b = min(a + _BAND_BLOCK, o1)
+    for a in range(o0, o1, BAND_BLOCK):
+        b = min(a + BAND_BLOCK, o1)
         ka, kb = max(a - radius, k0), min(b + radius, k1)
         if ka >= kb:
             out[a - o0:b - o0] = 0
@@ -287,11 +287,11 @@ def _band_rows(g: np.ndarray, x: np.ndarray, k0: int, o0: int, o1: int, radius: 
 def _band_cols(x: np.ndarray, g: np.ndarray, k0: int, o0: int, o1: int, radius: int) -> np.ndarray:
     """``x @ g[k0:k0 + x.shape[1], o0:o1]`` for a band matrix ``g``, in blocks of output columns."""
     k1 = k0 + x.shape[1]
-    if o1 - o0 <= 2 * _BAND_BLOCK or k1 - k0 <= _BAND_BLOCK + 2 * radius:
+    if o1 - o0 <= 2 * BAND_BLOCK or k1 - k0 <= BAND_BLOCK + 2 * radius:
         return x @ g[k0:k1, o0:o1]
     out = np.empty((x.shape[0], o1 - o0), np.float32)
-    for a in range(o0, o1, _BAND_BLOCK):
-        b = min(a + _BAND_BLOCK, o1)
+    for a in range(o0, o1, BAND_BLOCK):
+        b = min(a + BAND_BLOCK, o1)
         ka, kb = max(a - radius, k0), min(b + radius, k1)
         out[:, a - o0:b - o0] = 0 if ka >= kb else x[:, ka - k0:kb - k0] @ g[ka:kb, a:b]
     return out

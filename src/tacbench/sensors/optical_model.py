@@ -13,7 +13,7 @@ from . import photometric
 from .spec import SensorSpec
 
 MARKER_RGB = np.array([18.0, 18.0, 22.0], dtype=np.float32)
-_BAND_BLOCK = 64   # output rows (columns) per block of a banded Gaussian product
+BAND_BLOCK = 64   # output rows (columns) per block of a banded Gaussian product
 
 
 def _noise_table() -> np.ndarray:
@@ -26,7 +26,7 @@ def _noise_table() -> np.ndarray:
 NOISE_TABLE = _noise_table()  # 256 equiprobable standard-normal quantiles, unit std
 
 
-def _noise_from_bytes(raw: bytes, std: float) -> np.ndarray:
+def noise_from_bytes(raw: bytes, std: float) -> np.ndarray:
     """float32 ``NOISE_TABLE[b] * std`` for each byte b of ``raw`` (flat). Looked up two bytes at
     a time (a 65536-entry table of value pairs): the same values, about half the cost."""
     table = NOISE_TABLE * np.float32(std)
@@ -39,7 +39,7 @@ def _noise_from_bytes(raw: bytes, std: float) -> np.ndarray:
 def pixel_noise(rng: np.random.Generator, shape: tuple[int, ...], std: float) -> np.ndarray:
     """float32 noise of ``shape``: unit-std quantized Gaussian (one byte each) times ``std``."""
     n = int(np.prod(shape))
-    return _noise_from_bytes(rng.bytes(n), std).reshape(shape)
+    return noise_from_bytes(rng.bytes(n), std).reshape(shape)
 
 
 def _gauss_radius(sigma: float) -> int:
@@ -76,7 +76,7 @@ def _column_spans(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return nz.argmax(0), m.shape[0] - nz[::-1].argmax(0)
 
 
-class _Taps:
+class Taps:
     """Bilinear taps of markers into the native (h, w) grid and the indices the marker field
     needs there. ``idx`` (..., M, 4) flat indices y * w + x and ``w`` (..., M, 4) float32
     weights; with a leading image axis the taps differ per image."""
@@ -99,7 +99,7 @@ class _Taps:
         self.rpos, self.cpos = self.rpos.reshape(ty.shape), self.cpos.reshape(tx.shape)
 
     @classmethod
-    def at(cls, markers_px: np.ndarray, H: int, W: int, h: int, w: int, pitch_x: float, pitch_y: float) -> _Taps:
+    def at(cls, markers_px: np.ndarray, H: int, W: int, h: int, w: int, pitch_x: float, pitch_y: float) -> Taps:
         """Taps of marker centres ``markers_px`` (..., M, 2) float32 (col, row) image pixels;
         native sample j sits at image coordinate (j + 0.5) * W / w."""
         nx = np.clip(markers_px[..., 0] * w / W - 0.5, 0, w - 1)
@@ -111,10 +111,10 @@ class _Taps:
         weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], -1).astype(np.float32)
         return cls(idx, weights, h, w, pitch_x, pitch_y)
 
-    def subset(self, images: np.ndarray) -> _Taps:
+    def subset(self, images: np.ndarray) -> Taps:
         if not self.per_image:
             return self
-        return _Taps(self.idx[images], self.w[images], self.h, self.wd, self.pitch_x, self.pitch_y)
+        return Taps(self.idx[images], self.w[images], self.h, self.wd, self.pitch_x, self.pitch_y)
 
 
 class OpticalModel:
@@ -162,7 +162,7 @@ class OpticalModel:
             self.markers_px = np.zeros((0, 2), np.float32)
         self.radius_px = np.float32(spec.marker_radius_mm / spec.mm_per_px)
         self.patch = int(2 * np.ceil(self.radius_px + 1) + 1)
-        self.taps = _Taps.at(self.markers_px, H, W, h, w, self.pitch_x, self.pitch_y)
+        self.taps = Taps.at(self.markers_px, H, W, h, w, self.pitch_x, self.pitch_y)
         self.marker_idx, self.marker_w = self.taps.idx, self.taps.w
         ref = self.background[None].copy()
         draw_markers(self, ref, np.zeros((1, len(self.markers_px), 2), np.float32))
