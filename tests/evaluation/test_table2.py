@@ -150,6 +150,14 @@ def test_results_md_and_readme_show_exactly_the_committed_table():
     assert table2_report.update_docs(COMMITTED, docs, check=True) == []
 
 
+def test_the_recipe_touch_input_is_the_measured_best():
+    """DEFAULT_TOUCH is what the committed touch-input cells choose (RESULTS.md, "Touch input")."""
+    choice = table2_report.touch_choice(COMMITTED) if any(COMMITTED.glob("*/*/eval.json")) else None
+    if choice is None:
+        pytest.skip("no task has two touch inputs committed yet")
+    assert choice["choice"] == table2.DEFAULT_TOUCH, choice
+
+
 def _eval(tmp, task, cell, successes, n=10, protocol="tacbench-eval-v2", n_sorted=None):
     from tacbench._protocol import pooled_stats, seed_stats
 
@@ -186,6 +194,19 @@ def test_report_tables_from_synthetic_cells(tmp_path):
     assert "Test CPU (family 1)" in md
     # the README summary: the best architecture per task with its no-touch twin
     assert "- gears_assembly: transformer 80.0" in table2_report.summary(tmp_path)
+    # the touch choice: pooled over the pairs with every input measured (gears only; ball has one)
+    choice = table2_report.touch_choice(tmp_path)
+    assert choice["pairs"] == [("gears_assembly", "transformer")]
+    assert choice["totals"] == {"image": (8, 10), "summary": (5, 10), "notouch": (1, 10)}
+    assert (choice["choice"], choice["runner_up"]) == ("image", "summary")
+    assert "Most successes: `image` (the recipe uses it)" in table2_report.touch_block(tmp_path)
+    _eval(tmp_path, "stack_cube", "transformer_image", 1)
+    _eval(tmp_path, "stack_cube", "transformer_summary", 9)
+    _eval(tmp_path, "stack_cube", "transformer_notouch", 0)
+    choice = table2_report.touch_choice(tmp_path)
+    assert choice["totals"]["summary"] == (14, 20) and choice["choice"] == "summary"
+    if table2.DEFAULT_TOUCH != "summary":
+        assert "it disagrees, change it" in table2_report.touch_block(tmp_path)
     (tmp_path / "stack_cube" / "x").mkdir(parents=True)
     (tmp_path / "stack_cube" / "x" / "eval.json").write_text("{}")
     with pytest.raises(ValueError, match="not an evaluation results file"):

@@ -155,13 +155,19 @@ def report(results: str | Path = "benchmarks/results/table2") -> str:
     return "\n".join(md) + "\n"
 
 
-def _steps_per_s(cell_dir: Path) -> str:
+def _rate_value(cell_dir: Path) -> float:
+    """Training steps/s of the cell's last session (0 where not recorded)."""
     try:
         lines = (cell_dir / "sessions.jsonl").read_text().splitlines()
         rate = json.loads(lines[-1]).get("steps_per_s")
     except (OSError, IndexError, json.JSONDecodeError):
-        return "–"
-    return "–" if rate is None else f"{rate:.1f}"
+        return 0.0
+    return float(rate or 0.0)
+
+
+def _steps_per_s(cell_dir: Path) -> str:
+    rate = _rate_value(cell_dir)
+    return f"{rate:.1f}" if rate else "–"
 
 
 def summary(results: str | Path = "benchmarks/results/table2") -> str:
@@ -184,13 +190,53 @@ def summary(results: str | Path = "benchmarks/results/table2") -> str:
     return "\n".join([head, *lines]) + "\n"
 
 
-BLOCKS = {"table2": report, "table2-summary": summary}  # marker name -> what fills it
+def touch_choice(results: str | Path = "benchmarks/results/table2") -> dict[str, Any] | None:
+    """The recipe's touch input, chosen from the committed cells: over the (task, architecture)
+    pairs where every measured touch input and ``notouch`` have a cell, the input with the most
+    pooled successes in total (ties: the faster training, steps/s summed over those cells).
+    Returns the totals and the choice, or None where no pair has two touch inputs measured."""
+    cells = {k: v for k, v in load_cells(results).items() if "_seed" not in k[1]}
+    pairs = sorted({(t, a) for t, n in cells for a in ARCHS if n.startswith(a + "_")})
+    measured = [i for i in TOUCH_INPUTS if any((t, f"{a}_{i}") in cells for t, a in pairs)]
+    ins = [*measured, NOTOUCH]
+    full = [(t, a) for t, a in pairs if all((t, f"{a}_{i}") in cells for i in ins)]
+    if len(measured) < 2 or not full:
+        return None
+    totals, rates = {}, {}
+    for i in ins:
+        got = [_pooled(cells[t, f"{a}_{i}"]) for t, a in full]
+        totals[i] = (sum(k for k, _ in got), sum(n for _, n in got))
+        rates[i] = sum(_rate_value(Path(results) / t / f"{a}_{i}") for t, a in full)
+    best = max(measured, key=lambda i: (totals[i][0], rates[i]))
+    second = max((i for i in measured if i != best), key=lambda i: totals[i][0])
+    (k1, n1), (k2, n2) = totals[best], totals[second]
+    return {"pairs": full, "totals": totals, "steps_per_s": rates, "choice": best, "runner_up": second,
+            "fisher_p": fisher_exact(k1, n1, k2, n2)}
+
+
+def touch_block(results: str | Path = "benchmarks/results/table2") -> str:
+    """The RESULTS.md paragraph of :func:`touch_choice` (what the recipe's input rests on)."""
+    c = touch_choice(results)
+    if c is None:
+        return "No task has two touch inputs measured yet.\n"
+    where = ", ".join(f"{t} ({a})" for t, a in c["pairs"])
+    rows = [f"| {i} | {k}/{n} | {100 * k / n:.1f} | {c['steps_per_s'][i]:.1f} |" for i, (k, n) in c["totals"].items()]
+    agree = ("the recipe uses it" if c["choice"] == DEFAULT_TOUCH else
+             f"**the recipe's DEFAULT_TOUCH is `{DEFAULT_TOUCH}`: it disagrees, change it**")
+    return "\n".join([f"Pooled over {where}: successes per input, and training steps/s summed over those "
+                      "cells.", "", "| input | successes | % | steps/s (sum) |", "|---|---|---|---|", *rows, "",
+                      f"Most successes: `{c['choice']}` ({agree}); against the runner-up `{c['runner_up']}`, "
+                      f"two-sided Fisher p = {c['fisher_p']:.3g}."]) + "\n"
+
+
+BLOCKS = {"table2": report, "table2-summary": summary, "touch-input": touch_block}  # marker -> what fills it
 
 
 def update_docs(results: str | Path, files: list[str | Path], check: bool = False) -> list[str]:
     """Fill (or, with ``check``, verify) the generated blocks of ``files``: the text between
     ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` for each NAME of :data:`BLOCKS`
-    (``table2``: :func:`report`; ``table2-summary``: :func:`summary`). Returns the problems
+    (``table2``: :func:`report`; ``table2-summary``: :func:`summary`; ``touch-input``:
+    :func:`touch_block`). Returns the problems
     found (check) or the blocks written; a file without any block is an error."""
     made = {name: fn(results) for name, fn in BLOCKS.items()}
     out: list[str] = []
