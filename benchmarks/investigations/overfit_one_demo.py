@@ -1,8 +1,11 @@
 """Prove the pipeline on the smallest case that must work: one demonstration, replayed.
 
 Collect one expert episode, train a policy on it alone, reset the env to that episode's initial
-state (its seed) and run the PolicyRunner closed loop. Prints one JSON line per decode variant
-and receding horizon: success, steps, the hand's largest tilt from vertical and gripper flips.
+state (its seed) and run the PolicyRunner closed loop. Prints one JSON line for the open-loop
+replay of the demonstration's own actions (which must succeed: the env is deterministic) and one
+per decode variant and receding horizon: success, steps, the task's final metrics, the hand's
+largest tilt from vertical and gripper flips; ``--trace N`` also prints the task's metrics every
+N steps of the demonstration and of each policy rollout, side by side in time.
 
     python benchmarks/investigations/overfit_one_demo.py --task stack_cube --policy transformer --steps 1500 \\
         --n-action-steps 8,15 --out runs/overfit
@@ -41,24 +44,33 @@ def _tilt_deg(quat_wxyz: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(-zz, -1, 1))))
 
 
-def closed_loop(run: str, task: str, sensor: str, options: tuple, seed: int, n_action_steps: int, gripper: bool,
-                max_steps: int) -> dict:
+_ENV_KEYS = {"success", "is_success", "success_now", "success_ever", "sim_unstable", "elapsed_steps", "gel_overpress"}
+
+
+def closed_loop(run: str | None, task: str, sensor: str, options: tuple, seed: int, n_action_steps: int,
+                gripper: bool, max_steps: int, actions: np.ndarray | None = None, trace: int = 0,
+                label: str = "") -> dict:
+    """The policy of ``run`` closed loop from ``seed``, or (``actions`` given) those actions open loop."""
     import tacbench
     from tacbench.policies.runner import PolicyRunner, RunnerConfig
 
     env = tacbench.make(task, sensor=sensor, terminate_on_success=True, **dict(options))
-    runner = PolicyRunner.from_run(run, RunnerConfig(n_action_steps=n_action_steps, seed=0,
-                                                     gripper_dim=6 if gripper else None))
+    runner = None if actions is not None else PolicyRunner.from_run(
+        run, RunnerConfig(n_action_steps=n_action_steps, seed=0, gripper_dim=6 if gripper else None))
     obs, info = env.reset(seed=seed)
     tilt, flips, last, steps = 0.0, 0, None, 0
-    for _ in range(max_steps):
+    for t in range(max_steps if actions is None else len(actions)):
         steps += 1
-        a = runner.act(obs)
+        a = runner.act(obs) if actions is None else actions[t]
         closed = a[6] > 0
         flips += int(last is not None and closed != last)
         last = closed
         obs, r, term, trunc, info = env.step(np.clip(a, -1, 1))
         tilt = max(tilt, _tilt_deg(obs["proprio"][17:21]))
+        if trace and t % trace == 0:
+            metrics = {k: round(float(v), 4) for k, v in info.items()
+                       if k not in _ENV_KEYS and isinstance(v, (bool, int, float, np.bool_, np.number))}
+            print(json.dumps({"trace": label, "t": t, **metrics, "action": np.round(a, 2).tolist()}), flush=True)
         if term or trunc:
             break
     env.close()
@@ -82,6 +94,7 @@ def main() -> None:
     p.add_argument("--n-action-steps", default="8,15")
     p.add_argument("--no-binary-ablation", action="store_true", help="skip the continuous-gripper variant")
     p.add_argument("--out", default="runs/overfit")
+    p.add_argument("--trace", type=int, default=0, help="print the task's metrics every N steps (0: off)")
     args = p.parse_args()
 
     import torch
@@ -95,9 +108,14 @@ def main() -> None:
     options = env_options(args.camera, args.state)
     tag = f"{args.task}_{args.sensor}" + ("_state" if args.state else "")
     data = collect_one(args.task, args.sensor, out / f"data_{tag}", options)
-    rec = EpisodeStore.open(data).episodes()[0]
+    store = EpisodeStore.open(data)
+    rec = store.episodes()[0]
+    demo = store.read_episode(rec, keys=["action"])["action"]
+    res = closed_loop(None, args.task, args.sensor, options, rec.seed, 0, True, len(demo), actions=demo,
+                      trace=args.trace, label="demo")
+    print(json.dumps({"replay": True, **res}), flush=True)
     over = {"lr": args.lr} if args.lr else {}
-    cfg = PRESETS[args.preset](args.policy, data=str(data), out=str(out / f"run_{tag}_{args.policy}_{args.preset}"),
+    cfg = PRESETS[args.preset](args.policy, data=str(data), out=str(out / f"run_{tag}_{args.policy}_{args.preset}_{args.steps}"),
                                steps=args.steps, progress=False, checkpoint_every=args.steps,
                                action_horizon=args.action_horizon, camera_size=(args.camera, args.camera), **over)
     cfg = dataclasses.replace(cfg, policy_cfg=dataclasses.replace(cfg.policy_cfg,
@@ -109,7 +127,8 @@ def main() -> None:
     for n in map(int, args.n_action_steps.split(",")):
         for gripper in ([True] if args.no_binary_ablation else [True, False]):
             t0 = time.perf_counter()
-            res = closed_loop(cfg.out, args.task, args.sensor, options, rec.seed, n, gripper, 2 * rec.length)
+            res = closed_loop(cfg.out, args.task, args.sensor, options, rec.seed, n, gripper, 2 * rec.length,
+                              trace=args.trace, label=f"policy n={n}")
             print(json.dumps({**res, "eval_s": round(time.perf_counter() - t0, 1)}), flush=True)
 
 

@@ -158,6 +158,24 @@ def test_the_recipe_touch_input_is_the_measured_best():
     assert choice["choice"] == table2.DEFAULT_TOUCH, choice
 
 
+def test_committed_notouch_cells_trained_on_what_the_recipe_store_shares():
+    """A notouch cell may have trained on another input's store (the recipe's touch input when it
+    ran); its state, proprioception and actions are the recipe store's exactly when the two
+    stores' ``shared`` digests agree."""
+    checked = 0
+    for cfg_file in COMMITTED.glob(f"*/*_{table2.NOTOUCH}/config.json"):
+        task = cfg_file.parent.parent
+        used = Path(json.loads(cfg_file.read_text())["train"]["data"]).name.removeprefix("data_")
+        recipe = task / f"collect_{table2.DEFAULT_TOUCH}.json"
+        if used == table2.DEFAULT_TOUCH or not recipe.exists():
+            continue
+        digest = lambda f: json.loads(f.read_text())["digest"]["shared"]
+        assert digest(task / f"collect_{used}.json") == digest(recipe), cfg_file
+        checked += 1
+    if not checked:
+        pytest.skip("no committed notouch cell trained on another input's store")
+
+
 def _eval(tmp, task, cell, successes, n=10, protocol="tacbench-eval-v2", n_sorted=None):
     from tacbench._protocol import pooled_stats, seed_stats
 

@@ -125,12 +125,12 @@ def cpu(policy: str = "early_fusion", data: str = "", out: str = "", **overrides
     the noise as target, the same data and budget gave 0/20 closed loop where x0 gave 16/20;
     benchmarks/RESULTS.md, "Why the policies failed").
 
-    Steps per architecture keep one run within 30 minutes on a 2-core CPU with two runs side by
-    side: 6000 for ``transformer`` (3.3 training steps/s), 3000 for the UNet and
-    mixture-of-transformer architectures (early_fusion 2.2, cp 2.0, cma 1.9 steps/s; the runs'
-    train logs, one thread each, on a shared 2-core AMD EPYC). Measured on stack_cube
-    (benchmarks/RESULTS.md): at 3000 steps early_fusion 58%, cp 53%, cma 45%, transformer 28%;
-    the transformer reaches 62% at 6000."""
+    Steps per architecture: 6000 for ``transformer``, 3000 for the UNet and
+    mixture-of-transformer architectures, whose steps cost more, so that one run stays within
+    30 minutes on a 2-core CPU with two runs side by side. The counts were chosen on stack_cube
+    with the earlier, faster finger drive (RESULTS.md at commit 85e5f9d); what they give today,
+    and each cell's training steps/s, is Table 2's (``tacbench table2 report``, from
+    ``benchmarks/results/table2``)."""
     enc = EncoderConfig(d=64, base_channels=8, blocks=(1, 1), groups=8, token_grid=2, map_channels=16)
     cfg = TrainConfig(policy=policy, policy_cfg=_policy_cfg(policy, enc, (32, 64, 128), 2, infer_steps=10,
                                                             prediction="sample"),
