@@ -115,7 +115,8 @@ def main() -> None:
                       trace=args.trace, label="demo")
     print(json.dumps({"replay": True, **res}), flush=True)
     over = {"lr": args.lr} if args.lr else {}
-    cfg = PRESETS[args.preset](args.policy, data=str(data), out=str(out / f"run_{tag}_{args.policy}_{args.preset}_{args.steps}"),
+    run = out / f"run_{tag}_{args.policy}_{args.preset}_{args.steps}"
+    cfg = PRESETS[args.preset](args.policy, data=str(data), out=str(run),
                                steps=args.steps, progress=False, checkpoint_every=args.steps,
                                action_horizon=args.action_horizon, camera_size=(args.camera, args.camera), **over)
     cfg = dataclasses.replace(cfg, policy_cfg=dataclasses.replace(cfg.policy_cfg,
