@@ -218,6 +218,7 @@ def test_report_tables_from_synthetic_cells(tmp_path):
     assert choice["totals"] == {"image": (8, 10), "summary": (5, 10), "notouch": (1, 10)}
     assert (choice["choice"], choice["runner_up"]) == ("image", "summary")
     assert "Most successes: `image` (the recipe uses it)" in table2_report.touch_block(tmp_path)
+    assert "(not significant at 0.05)" in table2_report.touch_block(tmp_path)  # 8/10 against 5/10
     _eval(tmp_path, "stack_cube", "transformer_image", 1)
     _eval(tmp_path, "stack_cube", "transformer_summary", 9)
     _eval(tmp_path, "stack_cube", "transformer_notouch", 0)

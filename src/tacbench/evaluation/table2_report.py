@@ -193,7 +193,7 @@ def summary(results: str | Path = "benchmarks/results/table2") -> str:
 def touch_choice(results: str | Path = "benchmarks/results/table2") -> dict[str, Any] | None:
     """The recipe's touch input, chosen from the committed cells: over the (task, architecture)
     pairs where every measured touch input and ``notouch`` have a cell, the input with the most
-    pooled successes in total (ties: the faster training, steps/s summed over those cells).
+    pooled successes in total (ties: the faster training, mean steps/s over those cells).
     Returns the totals and the choice, or None where no pair has two touch inputs measured."""
     cells = {k: v for k, v in load_cells(results).items() if "_seed" not in k[1]}
     pairs = sorted({(t, a) for t, n in cells for a in ARCHS if n.startswith(a + "_")})
@@ -206,7 +206,7 @@ def touch_choice(results: str | Path = "benchmarks/results/table2") -> dict[str,
     for i in ins:
         got = [_pooled(cells[t, f"{a}_{i}"]) for t, a in full]
         totals[i] = (sum(k for k, _ in got), sum(n for _, n in got))
-        rates[i] = sum(_rate_value(Path(results) / t / f"{a}_{i}") for t, a in full)
+        rates[i] = sum(_rate_value(Path(results) / t / f"{a}_{i}") for t, a in full) / len(full)
     best = max(measured, key=lambda i: (totals[i][0], rates[i]))
     second = max((i for i in measured if i != best), key=lambda i: totals[i][0])
     (k1, n1), (k2, n2) = totals[best], totals[second]
@@ -223,10 +223,12 @@ def touch_block(results: str | Path = "benchmarks/results/table2") -> str:
     rows = [f"| {i} | {k}/{n} | {100 * k / n:.1f} | {c['steps_per_s'][i]:.1f} |" for i, (k, n) in c["totals"].items()]
     agree = ("the recipe uses it" if c["choice"] == DEFAULT_TOUCH else
              f"**the recipe's DEFAULT_TOUCH is `{DEFAULT_TOUCH}`: it disagrees, change it**")
-    return "\n".join([f"Pooled over {where}: successes per input, and training steps/s summed over those "
-                      "cells.", "", "| input | successes | % | steps/s (sum) |", "|---|---|---|---|", *rows, "",
+    return "\n".join([f"Pooled over {where}: successes per input, and the mean training steps/s of those "
+                      "cells (last session of each).", "", "| input | successes | % | training steps/s |",
+                      "|---|---|---|---|", *rows, "",
                       f"Most successes: `{c['choice']}` ({agree}); against the runner-up `{c['runner_up']}`, "
-                      f"two-sided Fisher p = {c['fisher_p']:.3g}."]) + "\n"
+                      f"two-sided Fisher p = {c['fisher_p']:.3g} "
+                      f"({'' if c['fisher_p'] < 0.05 else 'not '}significant at 0.05)."]) + "\n"
 
 
 BLOCKS = {"table2": report, "table2-summary": summary, "touch-input": touch_block}  # marker -> what fills it
