@@ -105,6 +105,7 @@ def test_training_writes_resumable_pickle_free_files_and_the_agent_matches_sb3(t
 
 def test_rl_eval_uses_the_frozen_protocol_and_reports(tmp_path):
     from tacbench.cli.main import main
+    from tacbench.evaluation.policy_eval import PROTOCOL
     from tacbench.evaluation.report import load_results, report
 
     run = tmp_path / "run"
@@ -113,10 +114,10 @@ def test_rl_eval_uses_the_frozen_protocol_and_reports(tmp_path):
     assert main(["rl", "eval", "--run", str(run), "--episodes", "2", "--seeds", "1", "--max-steps", "5",
                  "--video-episodes", "0", "--out", str(out), "--no-progress"]) == 0
     res = json.loads(out.read_text())
-    assert res["protocol"] == "tacbench-eval-v1" and res["policy"] == "ppo" and res["label"] == "ppo (state)"
+    assert res["protocol"] == PROTOCOL and res["policy"] == "ppo" and res["label"] == "ppo (state)"
     assert res["task"] == TASK and res["episodes_per_seed"] == 2 and res["mean_episode_length"] == 5
     assert res["env_options"] == [list(p) for p in ppo.env_options("flexitac").items()]
-    md, _ = report([str(out)], load_results([str(out)], ("tacbench-eval-v1",)))
+    md, _ = report([str(out)], load_results([str(out)], (PROTOCOL,)))
     assert "ppo (state)" in md
     # `tacbench rl eval` refuses a run that is not an RL run
     (tmp_path / "notrl").mkdir()

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tacbench.evaluation.policy_eval import PROTOCOL
 from tacbench.jobs import BACKENDS, open_pool
 
 # The paper's published Table 2 (success, 200 demonstrations, 3 seeds x 50 rollouts, 224x224 RGB
@@ -66,7 +67,7 @@ NOTOUCH = "notouch"
 INPUTS = (*TOUCH_INPUTS, NOTOUCH)
 # The recipe's touch input (chosen by measurement: benchmarks/RESULTS.md, "Touch input").
 DEFAULT_TOUCH = "image"
-EVAL_PROTOCOL = "tacbench-eval-v2"
+EVAL_PROTOCOL = PROTOCOL  # `tacbench eval`'s protocol (v2: a policy seed per episode)
 
 
 @dataclass(frozen=True)
