@@ -23,15 +23,8 @@ import json
 
 import numpy as np
 
-HAND_QUAT = slice(17, 21)  # proprio: the hand's orientation quaternion (w, x, y, z)
+HAND_QUAT = slice(17, 21)  # proprio: the TCP quaternion w, x, y, z (TacBenchEnv docstring)
 LAMBDAS = (1e-3, 1e-2, 1e-1, 1.0)
-
-
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
 def cv_r2(x: np.ndarray, y: np.ndarray, lam: float, folds: int = 5) -> np.ndarray:
@@ -49,6 +42,7 @@ def cv_r2(x: np.ndarray, y: np.ndarray, lam: float, folds: int = 5) -> np.ndarra
 
 def probe(store_dir: str) -> dict:
     from tacbench.data.store import EpisodeStore
+    from tacbench.sim.transforms import quat_to_mat
 
     store = EpisodeStore.open(store_dir)
     touch, seen, target = [], [], []
