@@ -454,3 +454,29 @@ def test_final_camera_is_the_rollouts_last_frame(trained):
     acts = torch.randn(3, 4, 7, generator=torch.Generator().manual_seed(0))
     torch.testing.assert_close(wm.final_camera(frames, acts), wm.rollout(frames, acts)["rgb"][:, -1])
     env.close()
+
+
+def test_wm_train_idm_inputs_option():
+    """`tacbench wm train --model idm --idm-inputs ...` sets what the IDM reads; bad lists and
+    the option on a world model are refused with a message."""
+    import argparse
+
+    from tacbench.worldmodels.cli import add_parsers, train_config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_parsers(parser.add_subparsers(dest="command"))
+
+    def cfg(*extra):
+        return train_config_from_args(parser.parse_args(["wm", "train", "--data", "d", "--out", "o", "--preset",
+                                                         "cpu", *extra]))
+
+    preset = cfg("--model", "idm").model_cfg
+    assert (preset.use_touch, preset.use_proprio) == (False, False)
+    both = cfg("--model", "idm", "--idm-inputs", "camera,touch,proprio").model_cfg
+    assert (both.use_touch, both.use_proprio, both.k) == (True, True, preset.k)
+    assert cfg("--model", "idm", "--idm-inputs", "camera,touch").model_cfg.use_proprio is False
+    for bad in ("touch", "camera,smell"):
+        with pytest.raises(SystemExit, match="idm-inputs"):
+            cfg("--model", "idm", "--idm-inputs", bad)
+    with pytest.raises(SystemExit, match="idm only"):
+        cfg("--model", "vt_concat", "--idm-inputs", "camera")

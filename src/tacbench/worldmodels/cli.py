@@ -19,7 +19,26 @@ def train_config_from_args(args: argparse.Namespace):
                               "tactile_size": args.tactile_size}.items() if v is not None}
     if args.threads is not NOT_GIVEN:
         over["threads"] = args.threads
+    if args.idm_inputs is not None:
+        if args.model != "idm":
+            raise SystemExit("--idm-inputs applies to --model idm only")
+        over["model_cfg"] = dataclasses.replace(cfg.model_cfg, **idm_inputs(args.idm_inputs))
     return dataclasses.replace(cfg, progress=not args.no_progress, **over)
+
+
+IDM_INPUTS = ("camera", "touch", "proprio")
+
+
+def idm_inputs(text: str) -> dict[str, bool]:
+    """``camera[,touch][,proprio]`` -> the IDM's ``use_touch`` and ``use_proprio``; the camera
+    frames are always read (the goal is a camera frame)."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    bad = sorted(set(names) - set(IDM_INPUTS))
+    if bad:
+        raise SystemExit(f"--idm-inputs: unknown input(s) {', '.join(bad)}; choose from {', '.join(IDM_INPUTS)}")
+    if "camera" not in names:
+        raise SystemExit("--idm-inputs must include camera: the IDM's goal is a camera frame")
+    return {"use_touch": "touch" in names, "use_proprio": "proprio" in names}
 
 
 def eval_config_from_args(args: argparse.Namespace):
@@ -79,6 +98,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera-size", type=size, default=None, metavar="HxW")
     p.add_argument("--tactile-size", type=size, default=None, metavar="HxW")
     p.add_argument("--threads", type=threads, default=NOT_GIVEN, help=THREADS_HELP)
+    p.add_argument("--idm-inputs", default=None, metavar="camera[,touch][,proprio]",
+                   help="what the IDM reads besides the goal frame (default: the preset's; the cpu preset: camera)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_train, command="wm train")
 
