@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from tacbench._protocol import fisher_exact, wilson_interval
+from tacbench.evaluation.docblocks import fill_blocks
 from tacbench.evaluation.table2 import (
     ARCHS,
     DEFAULT_TOUCH,
@@ -235,32 +236,8 @@ BLOCKS = {"table2": report, "table2-summary": summary, "touch-input": touch_bloc
 
 
 def update_docs(results: str | Path, files: list[str | Path], check: bool = False) -> list[str]:
-    """Fill (or, with ``check``, verify) the generated blocks of ``files``: the text between
-    ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` for each NAME of :data:`BLOCKS`
+    """Fill (or, with ``check``, verify) the generated blocks of ``files`` named in :data:`BLOCKS`
     (``table2``: :func:`report`; ``table2-summary``: :func:`summary`; ``touch-input``:
-    :func:`touch_block`). Returns the problems
-    found (check) or the blocks written; a file without any block is an error."""
+    :func:`touch_block`) from the cell files in ``results`` (:func:`docblocks.fill_blocks`)."""
     made = {name: fn(results) for name, fn in BLOCKS.items()}
-    out: list[str] = []
-    problems: list[str] = []
-    for f in map(Path, files):
-        text = f.read_text()
-        new, found = text, 0
-        for name, body in made.items():
-            begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
-            if begin not in new:
-                continue
-            if end not in new:
-                raise ValueError(f"{f} has {begin} but no {end}")
-            found += 1
-            i, j = new.index(begin) + len(begin), new.index(end)
-            new = new[:i] + "\n" + body + new[j:]
-            out.append(f"{f}: {name}")
-        if not found:
-            raise ValueError(f"{f} has no generated block ({', '.join(f'<!-- {n}:begin -->' for n in BLOCKS)})")
-        if not check:
-            f.write_text(new)
-        elif new != text:
-            problems.append(f"{f} differs from `tacbench table2 report` over {results}: run "
-                            f"`tacbench table2 report --write {f}`")
-    return problems if check else out
+    return fill_blocks(files, made, f"tacbench table2 report --results {results}", check)
