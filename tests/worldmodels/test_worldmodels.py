@@ -214,8 +214,9 @@ def test_idm_alone_measures_its_oracle_ceiling(trained):
                                 max_steps=3, out=str(out), progress=False))
     assert (res["model"], res["run"], res["task"]) == ("idm", idm, "peg_insertion")
     assert res["clrs"] is None and len(res["clrs_oracle"]["episodes"]) == 2 and "clrs_random" in res
+    assert res["idm_inputs"] == ["camera", "touch", "proprio"]  # TINY_IDM reads all three
     md = wm_report(out)[0]
-    assert "| IDM, oracle goals | " in md and "| idm |" not in md
+    assert "| IDM (camera+touch+proprio), oracle goals | " in md and "| idm" not in md
 
 
 def test_simulator_as_predictor_measures_the_ceiling_of_r(trained):
@@ -359,6 +360,18 @@ def test_wm_report_tables_3_to_5(tmp_path):
     assert "Table 4" in md and "Table 5" in md and "+20.0 ± 0.0 (20 → 40)" in md
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
     assert "| IDM, oracle goals | 90.0 ± 5.0 | – |" in md and "random goals" not in md
+    # IDMs that read different inputs get their own oracle / random rows.
+    for i, inputs in enumerate((["camera"], ["camera", "touch"])):
+        idm = {k: v for k, v in result("idm", "peg_insertion", None, 0, 0, 0).items() if k != "reachability"}
+        idm.update(clrs=None, reachability_gain=None, metrics=["clrs"], idm_inputs=inputs, run=f"runs/idm{i}",
+                   clrs_oracle={"mean": 0.1 * (i + 1), "std": 0.0, "per_seed": [0.1 * (i + 1)], "ci95": None})
+        (tmp_path / f"idm{i}.json").write_text(json.dumps(idm))
+    md = wm_report(tmp_path)[0]
+    assert "| IDM (camera), oracle goals | 10.0 ± 0.0 | – |" in md
+    assert "| IDM (camera+touch), oracle goals | 20.0 ± 0.0 | – |" in md
+    assert "| idm" not in md  # an IDM's own result is no model row
+    for f in ("idm0.json", "idm1.json"):
+        (tmp_path / f).unlink()
     # The slow reachability gain may come from a second evaluation of the same checkpoint.
     split = tmp_path / "split"
     split.mkdir()

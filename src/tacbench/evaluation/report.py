@@ -194,6 +194,13 @@ def _merge_wm(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+def idm_label(r: dict[str, Any]) -> str:
+    """The IDM a world-model result's CLRS used, by what it reads: ``idm (camera+touch)``; plain
+    ``idm`` for results written before ``idm_inputs`` was recorded."""
+    inputs = r.get("idm_inputs")
+    return f"idm ({'+'.join(inputs)})" if inputs else "idm"
+
+
 def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:
     """(Markdown, CSV) of world-model results (``tacbench wm eval``): Table 3 (models x FVD,
     tactile FD, CLRS, R, averaged over tasks), Table 4 (CLRS per task), Table 5 (R per task)."""
@@ -201,7 +208,7 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     cells: dict[tuple[str, str], dict[str, Any]] = {}
     extra: dict[tuple[str, str], dict[str, Any]] = {}  # Table 5's extra rows: R's ceiling, other goals
     for r in results:
-        key = (r["model"], f"{r['task']} / {r['sensor']}")
+        key = (idm_label(r) if r["model"] == "idm" else r["model"], f"{r['task']} / {r['sensor']}")
         goal = (r.get("reachability") or {}).get("goal_frame", "held_success")
         if r["model"] == "simulator" or goal != "held_success":
             label = "simulator as W (ceiling)" if r["model"] == "simulator" else r["model"]
@@ -215,7 +222,7 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     # An IDM's own result (`wm eval` without a world model) fills only the oracle/random-goal rows;
     # the simulator's (`--predictor simulator`) and R with another goal than the paper's (v* at
     # held success) only extra rows of Table 5.
-    models = sorted({m for m, _ in cells if m not in ("idm", "simulator")},
+    models = sorted({m for m, _ in cells if not m.startswith("idm") and m != "simulator"},
                     key=lambda m: (WM_ORDER.index(m) if m in WM_ORDER else 9, m))
     tasks = sorted({t for _, t in (*cells, *extra)})
 
@@ -275,13 +282,16 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
             for label in sorted({lb for lb, _ in extra}, key=lambda lb: (lb.startswith("simulator"), lb)):
                 md.append(f"| {label} | " + " | ".join(
                     gain_cell(extra[label, t]) if (label, t) in extra else MISSING for t in tasks) + " |")
-        if title.startswith("Table 4"):  # the IDM with the true and with random goals, where measured
-            idm_first = sorted(cells.items(), key=lambda c: c[0][0] != "idm")  # the IDM's own result first
-            for kind in ("oracle", "random"):
-                row = [next((_pct(r[f"clrs_{kind}"]) for (_, t2), r in idm_first if t2 == t
-                             and r.get(f"clrs_{kind}")), None) for t in tasks]
-                if any(row):
-                    md.append(f"| IDM, {kind} goals | " + " | ".join(x or MISSING for x in row) + " |")
+        if title.startswith("Table 4"):  # each IDM with the true and with random goals, where measured
+            idm_first = sorted(cells.items(), key=lambda c: not c[0][0].startswith("idm"))  # its own result first
+            labels = sorted({idm_label(r) for r in results if r.get("clrs_oracle") or r.get("clrs_random")})
+            for label in labels:
+                for kind in ("oracle", "random"):
+                    row = [next((_pct(r[f"clrs_{kind}"]) for (_, t2), r in idm_first if t2 == t
+                                 and idm_label(r) == label and r.get(f"clrs_{kind}")), None) for t in tasks]
+                    if any(row):
+                        md.append(f"| {label.replace('idm', 'IDM', 1)}, {kind} goals | "
+                                  + " | ".join(x or MISSING for x in row) + " |")
     for (m, t), r in sorted({**cells, **extra}.items()):
         rows.append(["per_task", m, t, r.get("fvd"), r.get("tactile_fd"), clrs(r), gain(r), r.get("fvd_real_floor"),
                      phantom("phantom_rate")(r), phantom("missed_rate")(r)])

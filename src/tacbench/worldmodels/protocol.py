@@ -88,7 +88,7 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     from tacbench.worldmodels.train import load_model
 
     t0 = time.perf_counter()
-    wm = info = None
+    wm = info = idm = None
     if cfg.model:
         wm, info = load_model(cfg.model, device=cfg.device)
         if info["name"] == "idm":
@@ -107,6 +107,9 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
                            "checkpoint_step": None if simulator else source["step"],
                            "env_options": sorted(env_options.items()), "metrics": list(cfg.metrics),
                            "fvd": None, "tactile_fd": None, "clrs": None, "reachability_gain": None}
+    if idm is not None:  # what the IDM reads besides the goal frame (`wm train --idm-inputs`)
+        res["idm_inputs"] = ["camera", *(["touch"] if idm.tactile_keys else []),
+                             *(["proprio"] if idm.use_proprio else [])]
     env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
     # The expert's rollouts (oracle and random goals, the goal image) run in a second env.
     needs_goals = "reachability" in cfg.metrics or ("clrs" in cfg.metrics and set(cfg.clrs_goals) - {"model"})
