@@ -151,3 +151,40 @@ def test_v1_results_stay_readable_and_are_labelled(tmp_path):
     header = _md_rows(md)[0]
     assert rows["stack_cube"][header.index("cma")].endswith("(v1)")
     assert not rows["stack_cube"][header.index("transformer")].endswith("(v1)")
+
+
+def test_report_cli_writes_and_checks_the_generated_block(results_dir, tmp_path, capsys):
+    """`tacbench report DIR --write F` fills F's <!-- policies:begin --> block with the report;
+    `--check F` exits 1 while the block is stale and 0 once it is current."""
+    from tacbench.evaluation.cli import add_parsers
+
+    parser = argparse.ArgumentParser()
+    add_parsers(parser.add_subparsers(dest="command"))
+    doc = tmp_path / "doc.md"
+    doc.write_text("head\n<!-- policies:begin -->\nold\n<!-- policies:end -->\ntail\n")
+    run = lambda *a: (lambda args: args.func(args))(parser.parse_args(["report", str(results_dir), *a]))
+    assert run("--check", str(doc)) == 1
+    assert "differs from `tacbench report" in capsys.readouterr().err
+    assert run("--write", str(doc)) == 0
+    assert report(results_dir)[0] in doc.read_text() and "old" not in doc.read_text()
+    assert run("--check", str(doc)) == 0
+    (tmp_path / "plain.md").write_text("no block")
+    with pytest.raises(ValueError, match="no generated block"):
+        run("--write", str(tmp_path / "plain.md"))
+
+
+def test_results_md_shows_exactly_the_committed_world_model_tables():
+    """RESULTS.md's Tables 3-5 block is `tacbench report benchmarks/results/worldmodels`'s output
+    over the committed files (`--write benchmarks/RESULTS.md` regenerates it)."""
+    from pathlib import Path
+
+    from tacbench.evaluation.docblocks import fill_blocks
+    from tacbench.evaluation.report import WM_PROTOCOL, load_results, wm_report
+
+    repo = Path(__file__).resolve().parents[2]
+    committed = repo / "benchmarks" / "results" / "worldmodels"
+    results = load_results(committed, (WM_PROTOCOL,), strict=False) if committed.is_dir() else []
+    if not results:
+        pytest.skip("no committed world-model results yet")
+    made = {"worldmodels": wm_report(committed, results)[0]}
+    assert fill_blocks([repo / "benchmarks" / "RESULTS.md"], made, "tacbench report", check=True) == []

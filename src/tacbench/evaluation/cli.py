@@ -63,6 +63,23 @@ def _cmd_report(args: argparse.Namespace) -> int:
     if not policy and not worldmodels:
         load_results(args.results, (*PROTOCOLS, WM_PROTOCOL))  # raises the clear error
     parts = [fn(args.results, res) for fn, res in ((report, policy), (wm_report, worldmodels)) if res]
+    if args.write or args.check:
+        from tacbench.evaluation.docblocks import fill_blocks
+
+        # The generated blocks: <!-- policies:begin --> (Table 2 of `tacbench eval` results) and
+        # <!-- worldmodels:begin --> (Tables 3-5), each only where such results were found.
+        made = {name: fn(args.results, res)[0] for name, fn, res in
+                (("policies", report, policy), ("worldmodels", wm_report, worldmodels)) if res}
+        command = "tacbench report " + " ".join(args.results)
+        lines = fill_blocks(args.check or args.write, made, command, check=bool(args.check))
+        if args.check:
+            for msg in lines:
+                print(msg, file=sys.stderr)
+            if not lines:
+                print("the generated blocks are current")
+            return 1 if lines else 0
+        print("\n".join(f"wrote {x}" for x in lines))
+        return 0
     md = "\n".join(p[0] for p in parts)
     csv_text = "\n".join(p[1] for p in parts)
     for path, text in ((args.out_md, md), (args.out_csv, csv_text)):
@@ -202,4 +219,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     p.add_argument("results", nargs="+", help="results JSON files or directories holding them")
     p.add_argument("--out-md", default=None, help="write the Markdown table here")
     p.add_argument("--out-csv", default=None, help="write the CSV table here")
+    p.add_argument("--write", nargs="+", default=None, metavar="FILE",
+                   help="fill the generated blocks of FILE (<!-- worldmodels:begin --> ... <!-- worldmodels:end "
+                        "-->: Tables 3-5; <!-- policies:begin --> ...: the policy table) with the report")
+    p.add_argument("--check", nargs="+", default=None, metavar="FILE",
+                   help="exit 1 unless the generated blocks of FILE are exactly the report")
     p.set_defaults(func=_cmd_report)

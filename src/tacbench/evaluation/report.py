@@ -229,7 +229,8 @@ def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, 
     # Table 3 averages over the tasks that every model was evaluated on, so that its rows compare
     # like with like; the other tasks appear in Tables 4 and 5 only.
     common = [t for t in tasks if all((m, t) in cells for m in models)]
-    scope = (f"means over the tasks every model was evaluated on: {', '.join(common)}" if common else
+    scope = ("no world model measured yet" if not models else
+             f"means over the tasks every model was evaluated on: {', '.join(common)}" if common else
              "no task has every model: means over each model's own tasks")
 
     def values(model: str, get) -> list[float]:
