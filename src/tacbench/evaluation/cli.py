@@ -49,6 +49,19 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _blocks_outcome(lines: list[str], check: bool) -> int:
+    """Print what ``docblocks.fill_blocks`` returned: with ``check`` the problems (exit 1 if
+    any), else the blocks written."""
+    if check:
+        for msg in lines:
+            print(msg, file=sys.stderr)
+        if not lines:
+            print("the generated blocks are current")
+        return 1 if lines else 0
+    print("\n".join(f"wrote {x}" for x in lines))
+    return 0
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from tacbench.evaluation.report import (
         PROTOCOLS,
@@ -71,15 +84,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
         made = {name: fn(args.results, res)[0] for name, fn, res in
                 (("policies", report, policy), ("worldmodels", wm_report, worldmodels)) if res}
         command = "tacbench report " + " ".join(args.results)
-        lines = fill_blocks(args.check or args.write, made, command, check=bool(args.check))
-        if args.check:
-            for msg in lines:
-                print(msg, file=sys.stderr)
-            if not lines:
-                print("the generated blocks are current")
-            return 1 if lines else 0
-        print("\n".join(f"wrote {x}" for x in lines))
-        return 0
+        return _blocks_outcome(fill_blocks(args.check or args.write, made, command, check=bool(args.check)),
+                               bool(args.check))
     md = "\n".join(p[0] for p in parts)
     csv_text = "\n".join(p[1] for p in parts)
     for path, text in ((args.out_md, md), (args.out_csv, csv_text)):
@@ -144,15 +150,8 @@ def _cmd_table2(args: argparse.Namespace) -> int:
     if args.action == "report":
         results = args.results or table2.Table2Config.results
         if args.check or args.write:
-            lines = table2_report.update_docs(results, args.check or args.write, check=bool(args.check))
-            if args.check:
-                for msg in lines:
-                    print(msg, file=sys.stderr)
-                if not lines:
-                    print("the generated blocks are current")
-                return 1 if lines else 0
-            print("\n".join(f"wrote {x}" for x in lines))
-            return 0
+            return _blocks_outcome(table2_report.update_docs(results, args.check or args.write,
+                                                             check=bool(args.check)), bool(args.check))
         md = table2_report.report(results)
         if args.out_md:
             Path(args.out_md).write_text(md)
