@@ -5,8 +5,9 @@
 # benchmarks/tables345_cpu.sh; per input set (INPUTS, each `camera[+touch][+proprio]`) one IDM
 # trained with `tacbench wm train --model idm --preset cpu --idm-inputs ...`, then measured with
 # the oracle goals (the expert's true frames k steps ahead) and random goals (the floor) over
-# 3 seeds x EPS episodes. The small result files go to RESULTS/<task>/idm_<inputs>.json; runs,
-# stores and logs stay in OUT. Resumable: finished collections, trainings and results are kept.
+# 3 seeds x EPS episodes. The small result files go to RESULTS/<task>/idm_<inputs>[_dart<noise>].json;
+# runs, stores and logs stay in OUT. ACTION_NOISE > 0 collects DART-noised demonstrations (as Table 2's
+# stores) into their own store. Resumable: finished collections, trainings and results are kept.
 # Usage: bash benchmarks/investigations/idm_inputs.sh [OUT] [RESULTS] [EPS]
 set -euo pipefail
 OUT=${1:-runs/wm_idm}
@@ -18,19 +19,21 @@ DEMOS=${DEMOS:-100}
 ACTION_NOISE=${ACTION_NOISE:-0}
 export OMP_NUM_THREADS=1
 
+suffix=$([ "$ACTION_NOISE" = 0 ] || echo "_dart$ACTION_NOISE")
 for task in $TASKS; do
   dir=$OUT/$task
   mkdir -p "$dir" "$RESULTS/$task"
-  if [ ! -f "$dir/collect.json" ] || [ ! -s "$dir/collect.json" ]; then
+  data=$dir/data$suffix
+  if [ ! -s "$data.collect.json" ]; then
     tacbench collect --task "$task" --sensor flexitac --episodes "$DEMOS" --workers 1 --action-noise "$ACTION_NOISE" \
-      --env-option "camera_size=(64,64)" --env-option obs_state=True --out "$dir/data" --no-progress \
-      > "$dir/collect.json" 2> "$dir/collect.log"
+      --env-option "camera_size=(64,64)" --env-option obs_state=True --out "$data" --no-progress \
+      > "$data.collect.json" 2> "$data.collect.log"
   fi
   for inputs in $INPUTS; do
-    res=$RESULTS/$task/idm_${inputs//+/_}.json
+    res=$RESULTS/$task/idm_${inputs//+/_}$suffix.json
     [ -f "$res" ] && continue
-    run=$dir/idm_${inputs//+/_}
-    tacbench wm train --model idm --preset cpu --idm-inputs "${inputs//+/,}" --data "$dir/data" --out "$run" \
+    run=$dir/idm_${inputs//+/_}$suffix
+    tacbench wm train --model idm --preset cpu --idm-inputs "${inputs//+/,}" --data "$data" --out "$run" \
       --device cpu --no-progress > "$run.train.log" 2>&1
     tacbench wm eval --idm "$run" --metrics clrs --clrs-goals oracle,random --episodes "$EPS" --seeds 3 \
       --out "$res" --no-progress > "$run.eval.log" 2>&1 || echo "wm eval $task $inputs failed (see $run.eval.log)" >&2

@@ -214,7 +214,7 @@ def test_idm_alone_measures_its_oracle_ceiling(trained):
                                 max_steps=3, out=str(out), progress=False))
     assert (res["model"], res["run"], res["task"]) == ("idm", idm, "peg_insertion")
     assert res["clrs"] is None and len(res["clrs_oracle"]["episodes"]) == 2 and "clrs_random" in res
-    assert res["idm_inputs"] == ["camera", "touch", "proprio"]  # TINY_IDM reads all three
+    assert res["idm_inputs"] == ["camera", "touch", "proprio"] and res["idm_action_noise"] == 0.0  # TINY_IDM
     md = wm_report(out)[0]
     assert "| IDM (camera+touch+proprio), oracle goals | " in md and "| idm" not in md
 
@@ -361,17 +361,19 @@ def test_wm_report_tables_3_to_5(tmp_path):
     assert "| vt_crossattn | 50.0 ± 0.0 | – |" in md  # stack_cube missing for vt_crossattn
     assert "| IDM, oracle goals | 90.0 ± 5.0 | – |" in md and "random goals" not in md
     # IDMs that read different inputs get their own oracle / random rows.
-    for i, inputs in enumerate((["camera"], ["camera", "touch"])):
+    for i, (inputs, noise) in enumerate(((["camera"], 0.0), (["camera", "touch"], 0.0), (["camera"], 0.1))):
         idm = {k: v for k, v in result("idm", "peg_insertion", None, 0, 0, 0).items() if k != "reachability"}
-        idm.update(clrs=None, reachability_gain=None, metrics=["clrs"], idm_inputs=inputs, run=f"runs/idm{i}",
+        idm.update(clrs=None, reachability_gain=None, metrics=["clrs"], idm_inputs=inputs, idm_action_noise=noise,
+                   run=f"runs/idm{i}",
                    clrs_oracle={"mean": 0.1 * (i + 1), "std": 0.0, "per_seed": [0.1 * (i + 1)], "ci95": None})
         (tmp_path / f"idm{i}.json").write_text(json.dumps(idm))
     md = wm_report(tmp_path)[0]
     assert "| IDM (camera), oracle goals | 10.0 ± 0.0 | – |" in md
     assert "| IDM (camera+touch), oracle goals | 20.0 ± 0.0 | – |" in md
+    assert "| IDM (camera; DART 0.1), oracle goals | 30.0 ± 0.0 | – |" in md  # noisy demonstrations
     assert "| idm" not in md  # an IDM's own result is no model row
-    for f in ("idm0.json", "idm1.json"):
-        (tmp_path / f).unlink()
+    for i in range(3):
+        (tmp_path / f"idm{i}.json").unlink()
     # The slow reachability gain may come from a second evaluation of the same checkpoint.
     split = tmp_path / "split"
     split.mkdir()

@@ -195,10 +195,14 @@ def _merge_wm(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
 
 
 def idm_label(r: dict[str, Any]) -> str:
-    """The IDM a world-model result's CLRS used, by what it reads: ``idm (camera+touch)``; plain
-    ``idm`` for results written before ``idm_inputs`` was recorded."""
+    """The IDM a world-model result's CLRS used, by what it reads and the DART noise of its
+    demonstrations: ``idm (camera+touch)``, ``idm (camera; DART 0.1)``; plain ``idm`` for results
+    written before ``idm_inputs`` was recorded."""
     inputs = r.get("idm_inputs")
-    return f"idm ({'+'.join(inputs)})" if inputs else "idm"
+    if not inputs:
+        return "idm"
+    noise = r.get("idm_action_noise") or 0.0
+    return f"idm ({'+'.join(inputs)}{f'; DART {noise:g}' if noise else ''})"
 
 
 def wm_report(paths: str | Path | Iterable[str | Path], results: list[dict[str, Any]] | None = None) -> tuple[str, str]:

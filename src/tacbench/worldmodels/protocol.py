@@ -110,6 +110,7 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     if idm is not None:  # what the IDM reads besides the goal frame (`wm train --idm-inputs`)
         res["idm_inputs"] = ["camera", *(["touch"] if idm.tactile_keys else []),
                              *(["proprio"] if idm.use_proprio else [])]
+        res["idm_action_noise"] = float(_store_meta(idm_info["train_cfg"]).get("action_noise", 0.0))
     env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
     # The expert's rollouts (oracle and random goals, the goal image) run in a second env.
     needs_goals = "reachability" in cfg.metrics or ("clrs" in cfg.metrics and set(cfg.clrs_goals) - {"model"})
