@@ -9,7 +9,8 @@ whatever the world model; a good fit with a failing oracle CLRS points at the cl
 
 Prints, per run and per quarter of the episode (``--bins``): the mean absolute error of the
 translation command (action dims 0-2, in action units), the cosine between the decoded and the
-expert's translation where the expert moves, and how often the gripper command has the
+expert's translation where the expert moves, the same two for the rotation command (dims 3-5:
+the insertion tasks' in-hand tilt correction), and how often the gripper command has the
 expert's sign.
 """
 
@@ -20,15 +21,21 @@ import argparse
 import numpy as np
 
 
+def _err_cos(p: np.ndarray, x: np.ndarray) -> tuple[float, float]:
+    """Mean |p - x| and the cosine between them (nan where either is still)."""
+    nx, np_ = np.linalg.norm(x), np.linalg.norm(p)
+    return float(np.abs(p - x).mean()), (float(p @ x / (nx * np_)) if nx > 1e-6 and np_ > 1e-6 else np.nan)
+
+
 def fit_rows(env, idm, info, env_seed: int) -> np.ndarray:
-    """(T, 3) per expert step: |translation error| mean, cosine (nan where the expert holds
-    still), gripper sign agreement."""
+    """(T, 5) per expert step: translation |error| mean and cosine (nan where the expert holds
+    still), gripper sign agreement, rotation |error| mean and cosine."""
     from tacbench.worldmodels.clrs import idm_action
     from tacbench.worldmodels.rollout import expert_rollout_held
 
     frames, success, held = expert_rollout_held(env, env_seed)
     if not success or held is None:
-        return np.zeros((0, 3))
+        return np.zeros((0, 5))
     # The expert's actions along the same rollout: replay it (expert_rollout_held keeps frames only).
     env.reset(seed=env_seed)
     actions = []
@@ -40,9 +47,7 @@ def fit_rows(env, idm, info, env_seed: int) -> np.ndarray:
     rows = []
     for t, x in enumerate(actions):
         p = idm_action(idm, info, frames[t], frames[min(t + k, held)])
-        nx, np_ = np.linalg.norm(x[:3]), np.linalg.norm(p[:3])
-        cos = float(p[:3] @ x[:3] / (nx * np_)) if nx > 1e-6 and np_ > 1e-6 else np.nan
-        rows.append((float(np.abs(p[:3] - x[:3]).mean()), cos, float(np.sign(p[6]) == np.sign(x[6]))))
+        rows.append((*_err_cos(p[:3], x[:3]), float(np.sign(p[6]) == np.sign(x[6])), *_err_cos(p[3:6], x[3:6])))
     return np.asarray(rows)
 
 
@@ -72,7 +77,9 @@ def main() -> None:
         for b in range(args.bins):
             part = np.concatenate([r[len(r) * b // args.bins: len(r) * (b + 1) // args.bins] for r in ok])
             print(f"  part {b + 1}/{args.bins}: translation |error| {part[:, 0].mean():.2f}, "
-                  f"cosine {np.nanmean(part[:, 1]):+.2f} (over {int(np.sum(~np.isnan(part[:, 1])))} moving steps), "
+                  f"cosine {np.nanmean(part[:, 1]):+.2f} (over {int(np.sum(~np.isnan(part[:, 1])))} moving steps); "
+                  f"rotation |error| {part[:, 3].mean():.2f}, cosine {np.nanmean(part[:, 4]):+.2f} "
+                  f"(over {int(np.sum(~np.isnan(part[:, 4])))} rotating steps); "
                   f"gripper sign agrees {100 * part[:, 2].mean():.0f}%")
 
 
