@@ -495,3 +495,16 @@ def test_wm_train_idm_inputs_option():
             cfg("--model", "idm", "--idm-inputs", bad)
     with pytest.raises(SystemExit, match="idm only"):
         cfg("--model", "vt_concat", "--idm-inputs", "camera")
+
+
+def test_action_noise_sigma_reads_the_store_meta(tmp_path):
+    """The IDM's DART noise in a results file comes from its store's meta: the sigma of a
+    noised collection, 0 for a clean one."""
+    from tacbench.data import CollectConfig, collect
+    from tacbench.data.store import EpisodeStore
+    from tacbench.worldmodels.protocol import action_noise_sigma
+
+    collect(CollectConfig(task="peg_insertion", sensor="none", episodes=1, workers=1, out=str(tmp_path / "n"),
+                          progress=False, action_noise=0.05))
+    assert action_noise_sigma(EpisodeStore.open(tmp_path / "n").meta) == 0.05
+    assert action_noise_sigma({}) == 0.0

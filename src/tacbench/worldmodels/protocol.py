@@ -70,6 +70,13 @@ def _store_meta(train_cfg) -> dict[str, Any]:
         return {}
 
 
+def action_noise_sigma(meta: dict[str, Any]) -> float:
+    """The DART noise sigma a store was collected with (its meta's ``action_noise`` record,
+    absent for a clean collection: 0)."""
+    noise = meta.get("action_noise")
+    return float(noise["sigma"]) if noise else 0.0
+
+
 def data_env(info: dict[str, Any], task: str | None = None, sensor: str | None = None
              ) -> tuple[str, str, dict[str, Any]]:
     """(task, sensor, ``make`` options) of the env a model's training data came from (``task``
@@ -110,7 +117,7 @@ def run(cfg: WMEvalConfig) -> dict[str, Any]:
     if idm is not None:  # what the IDM reads besides the goal frame (`wm train --idm-inputs`)
         res["idm_inputs"] = ["camera", *(["touch"] if idm.tactile_keys else []),
                              *(["proprio"] if idm.use_proprio else [])]
-        res["idm_action_noise"] = float(_store_meta(idm_info["train_cfg"]).get("action_noise", 0.0))
+        res["idm_action_noise"] = action_noise_sigma(_store_meta(idm_info["train_cfg"]))
     env = make(task, sensor=sensor, **env_options)  # the controlled env (FVD: its tactile reference)
     # The expert's rollouts (oracle and random goals, the goal image) run in a second env.
     needs_goals = "reachability" in cfg.metrics or ("clrs" in cfg.metrics and set(cfg.clrs_goals) - {"model"})
