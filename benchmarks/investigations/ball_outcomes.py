@@ -49,8 +49,10 @@ def run_episode(env, seed: int, act, reset) -> dict:
     reset()
     grasped = [False, False]
     first_drop_y = [None, None]  # the ball's y when it first stops being grasped after a grasp
-    for t in range(env.unwrapped.max_episode_steps):
+    steps = 0
+    while steps < env.unwrapped.max_episode_steps:
         obs, _, term, trunc, info = env.step(np.clip(act(obs), -1, 1))
+        steps += 1
         for i, g in enumerate(info["ball_grasped"]):
             if g:
                 grasped[i] = True
@@ -60,7 +62,7 @@ def run_episode(env, seed: int, act, reset) -> dict:
             break
     task, world = env.unwrapped.task, env.unwrapped.world
     own_y = [float(task._bin_pos(world, c)[1]) for c in task._props["classes"]]
-    return {"env_seed": int(seed), "steps": t + 1, "success": bool(info["success"]),
+    return {"env_seed": int(seed), "steps": steps, "success": bool(info["success"]),
             "classes": list(task._props["classes"]), "places": ball_places(env), "grasped": grasped,
             "release_y": first_drop_y, "own_bin_y": own_y}
 
