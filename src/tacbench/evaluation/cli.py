@@ -75,14 +75,15 @@ def _cmd_report(args: argparse.Namespace) -> int:
     worldmodels = load_results(args.results, (WM_PROTOCOL,), strict=False)
     if not policy and not worldmodels:
         load_results(args.results, (*PROTOCOLS, WM_PROTOCOL))  # raises the clear error
-    parts = [fn(args.results, res) for fn, res in ((report, policy), (wm_report, worldmodels)) if res]
+    # name of its generated block -> (Markdown, CSV): <!-- policies:begin --> (Table 2 of `tacbench
+    # eval` results) and <!-- worldmodels:begin --> (Tables 3-5), each only where such results exist.
+    named = {name: fn(args.results, res) for name, fn, res in
+             (("policies", report, policy), ("worldmodels", wm_report, worldmodels)) if res}
+    parts = list(named.values())
     if args.write or args.check:
         from tacbench.evaluation.docblocks import fill_blocks
 
-        # The generated blocks: <!-- policies:begin --> (Table 2 of `tacbench eval` results) and
-        # <!-- worldmodels:begin --> (Tables 3-5), each only where such results were found.
-        made = {name: fn(args.results, res)[0] for name, fn, res in
-                (("policies", report, policy), ("worldmodels", wm_report, worldmodels)) if res}
+        made = {name: md for name, (md, _) in named.items()}
         command = "tacbench report " + " ".join(args.results)
         return _blocks_outcome(fill_blocks(args.check or args.write, made, command, check=bool(args.check)),
                                bool(args.check))
